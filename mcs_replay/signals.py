@@ -2,8 +2,11 @@
 
 A :class:`Signal` is one scalar stream with integer-nanosecond timestamps. A
 :class:`SignalSpec` is the parsed form of a ``-s/--setpoint`` or
-``-m/--measured`` argument, ``[NAME=]SELECTOR[*SCALE]``. Parsing never
-evaluates anything: the scale is a plain decimal literal.
+``-m/--measured`` argument, ``[NAME=]SELECTOR[*SCALE]``, where the selector
+may be wrapped in a transform -- ``roll(SEL)``, ``pitch(SEL)``, ``yaw(SEL)``
+of a quaternion field, ``unwrap(SEL)`` of a wrapping angle (see
+:mod:`mcs_replay.orientation`). Parsing never evaluates anything: the scale
+is a plain decimal literal and the transform one of four words.
 """
 
 from __future__ import annotations
@@ -15,12 +18,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from .exceptions import SelectorError
+from .orientation import Transform
 
 __all__ = ["Signal", "SignalPair", "SignalSpec", "default_name", "parse_signal_spec"]
 
 _NAME_RE = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*)\s*=(?!=)\s*(.*)$", re.DOTALL)
 _SCALE_RE = re.compile(r"^(.*?)\s*\*\s*([+-]?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][+-]?\d+)?)\s*$", re.DOTALL)
 _NOT_WORD_RE = re.compile(r"[^A-Za-z0-9_]+")
+_TRANSFORM_RE = re.compile(r"^(roll|pitch|yaw|unwrap)\s*\((.*)\)$", re.DOTALL)
 
 
 def default_name(selector: str) -> str:
@@ -49,15 +54,18 @@ class SignalSpec:
     selector : str
         Where the signal is in the log (a CSV column, an MCAP message path).
     scale : float
-        Factor applied to every sample (e.g. joystick axis [-1, 1] -> rad).
+        Factor applied to every sample, after the transform (e.g. joystick axis [-1, 1] -> rad).
     text : str
         The argument as the user wrote it, for error messages.
+    transform : Transform or None
+        ``roll``/``pitch``/``yaw`` of the quaternion at ``selector``, or ``unwrap`` of the angle there.
     """
 
     name: str
     selector: str
     scale: float = 1.0
     text: str = ""
+    transform: Transform | None = None
 
 
 def parse_signal_spec(text: str) -> SignalSpec:
@@ -66,17 +74,17 @@ def parse_signal_spec(text: str) -> SignalSpec:
     Parameters
     ----------
     text : str
-        The argument, e.g. ``roll=/joy.axes[0]*0.5``.
+        The argument, e.g. ``roll=/joy.axes[0]*0.5`` or ``yaw(/vehicle_attitude.q)``.
 
     Returns
     -------
     SignalSpec
-        The name (given or derived with :func:`default_name`), the selector and the scale.
+        The name (given or derived with :func:`default_name`), the selector, the scale and the transform.
 
     Raises
     ------
     SelectorError
-        If the selector is empty or the scale is not a finite number.
+        If the selector is empty, the scale is not a finite number or a transform is malformed.
     """
     rest = text.strip()
     name: str | None = None
@@ -96,7 +104,19 @@ def parse_signal_spec(text: str) -> SignalSpec:
                             where=f"signal {text!r}")
     if not rest:
         raise SelectorError("empty selector", where=f"signal {text!r}")
-    return SignalSpec(name=name or default_name(rest), selector=rest, scale=scale, text=text)
+    full = rest
+    transform: Transform | None = None
+    m = _TRANSFORM_RE.match(rest)
+    if m:
+        transform, rest = Transform(m.group(1)), m.group(2).strip()
+        if not rest:
+            raise SelectorError(f"{transform.value}() needs a selector inside the parentheses",
+                                where=f"signal {text!r}")
+    elif re.match(r"^(roll|pitch|yaw|unwrap)\s*\(", rest):
+        raise SelectorError("a transform must be written WORD(SELECTOR), with the closing parenthesis last",
+                            where=f"signal {text!r}")
+    return SignalSpec(name=name or default_name(full), selector=rest, scale=scale, text=text,
+                      transform=transform)
 
 
 @dataclass(frozen=True, eq=False)

@@ -9,6 +9,7 @@ import numpy as np
 import pandas as pd
 
 from ..exceptions import InputError, SelectorError
+from ..orientation import apply_transform
 from ..signals import Signal, SignalSpec
 from . import LogFormat, LogSignals, TimeUnit
 
@@ -67,6 +68,26 @@ def _times_ns(path: Path, frame: pd.DataFrame, col: str, unit: TimeUnit) -> np.n
     return t
 
 
+def _columns_of(path: Path, spec: SignalSpec, cols: list[str]) -> list[str]:
+    """The columns one spec reads: its selector, or the four of ``roll(QW,QX,QY,QZ)``."""
+    where = f"signal {spec.text or spec.name!r}"
+    if spec.transform is not None and spec.transform.takes_quaternion and spec.selector not in cols:
+        names = [c.strip() for c in spec.selector.split(",")]
+        if len(names) != 4:
+            raise SelectorError(f"{spec.transform.value}() of a CSV takes four quaternion columns "
+                                f"QW,QX,QY,QZ, got {len(names)}", source=str(path), where=where)
+    else:
+        if spec.transform is not None and spec.transform.takes_quaternion:
+            raise SelectorError(f"{spec.transform.value}() of a CSV takes four quaternion columns "
+                                "QW,QX,QY,QZ, not one", source=str(path), where=where)
+        names = [spec.selector]
+    for c in names:
+        if c not in cols:
+            raise SelectorError(f"no column {c!r} (columns: {', '.join(cols)})", source=str(path),
+                                where=where)
+    return names
+
+
 def read_csv_signals(path: Path, specs: Sequence[SignalSpec], *, time_column: str | None = None,
                      time_unit: TimeUnit = TimeUnit.S) -> LogSignals:
     """Read the columns named by ``specs`` from a CSV file.
@@ -76,7 +97,8 @@ def read_csv_signals(path: Path, specs: Sequence[SignalSpec], *, time_column: st
     path : Path
         The CSV file, with a header row.
     specs : sequence of SignalSpec
-        One per signal; the selector is a column name (spaces and brackets allowed).
+        One per signal; the selector is a column name (spaces and brackets allowed);
+        ``roll(QW,QX,QY,QZ)`` (and ``pitch``, ``yaw``) names four quaternion columns, w first.
     time_column : str, optional
         The time column; default the first of ``t``, ``time``, ``timestamp``.
     time_unit : TimeUnit
@@ -96,11 +118,8 @@ def read_csv_signals(path: Path, specs: Sequence[SignalSpec], *, time_column: st
     path = Path(path)
     cols = _header(path)
     tcol = _time_column(path, cols, time_column)
-    for s in specs:
-        if s.selector not in cols:
-            raise SelectorError(f"no column {s.selector!r} (columns: {', '.join(cols)})",
-                                source=str(path), where=f"signal {s.text or s.name!r}")
-    wanted = list(dict.fromkeys([tcol, *(s.selector for s in specs)]))
+    needs = {s: _columns_of(path, s, cols) for s in specs}
+    wanted = list(dict.fromkeys([tcol, *(c for s in specs for c in needs[s])]))
     try:
         frame = pd.read_csv(path, usecols=wanted, low_memory=False)
     except (pd.errors.ParserError, UnicodeDecodeError, ValueError) as e:
@@ -111,10 +130,21 @@ def read_csv_signals(path: Path, specs: Sequence[SignalSpec], *, time_column: st
     columns: dict[str, np.ndarray] = {}
     signals = []
     for s in specs:
-        if s.selector not in columns:
-            columns[s.selector] = _numeric(path, frame, s.selector)
-        signals.append(Signal(s.name, t_ns, columns[s.selector] * s.scale,
-                              source=f"{path}:{s.selector}"))
+        for c in needs[s]:
+            if c not in columns:
+                columns[c] = _numeric(path, frame, c)
+        if s.transform is None:
+            values = columns[s.selector]
+        else:
+            raw = np.column_stack([columns[c] for c in needs[s]]) if s.transform.takes_quaternion \
+                else columns[needs[s][0]]
+            try:
+                values = apply_transform(s.transform, raw)
+            except SelectorError as e:
+                i = int(e.where.split()[-1]) if e.where and e.where.startswith("sample ") else None
+                raise e.at(source=str(path)) if i is None else SelectorError(
+                    e.message, source=str(path), where=f"row {i + 2}, signal {s.text or s.name!r}") from None
+        signals.append(Signal(s.name, t_ns, values * s.scale, source=f"{path}:{s.selector}"))
     return LogSignals(path=path, format=LogFormat.CSV, start_ns=int(t_ns[0]), end_ns=int(t_ns[-1]),
                       signals=tuple(signals))
 
