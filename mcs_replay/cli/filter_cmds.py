@@ -76,6 +76,7 @@ def _print_info(data: dict) -> None:
         for c in data["columns"]:
             table.add_row(c["selector"], "yes" if c["numeric"] else "no")
         out.print(table)
+        _print_pairs(out, data)
         return
     dur = data.get("duration_s")
     out.print(f"{data['path']}: MCAP, {data.get('message_count', 0)} messages"
@@ -96,6 +97,25 @@ def _print_info(data: dict) -> None:
             out.print("  " + "  ".join(fields), markup=False, highlight=False)
         for note in ch.get("notes") or []:
             out.print(f"  ({ch.get('topic')}: {note})", markup=False, highlight=False)
+    _print_pairs(out, data)
+
+
+def _print_pairs(out: Any, data: dict) -> None:
+    from rich.table import Table
+    from rich.text import Text
+
+    pairs = data.get("pairs") or []
+    if not pairs:
+        out.print("no likely setpoint/state pairs found by name", markup=False, highlight=False)
+        return
+    title = "likely setpoint/state pairs (-s NAME=SETPOINT -m NAME=STATE; guesses from names)"
+    table = Table(title=Text(title), title_justify="left")
+    for head in ("name", "setpoint (-s)", "state (-m)", "why"):
+        table.add_column(Text(head))
+    for p in pairs:
+        table.add_row(Text(p["name"]), Text(p["setpoint"]), Text(p["state"] or "— (none known)"),
+                      Text(p["why"]))
+    out.print(table)
 
 
 @app.command("filter")

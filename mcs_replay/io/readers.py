@@ -9,7 +9,7 @@ from ..exceptions import InputError
 from ..signals import SignalSpec
 from . import LogFormat, LogSignals, TimeUnit
 
-__all__ = ["MCAP_MAGIC", "detect_format", "log_info", "read_signals"]
+__all__ = ["MCAP_MAGIC", "detect_format", "log_info", "numeric_fields", "read_signals", "with_pairs"]
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
@@ -87,7 +87,49 @@ def log_info(path: Path, *, time_column: str | None = None, time_unit: TimeUnit 
     if fmt is LogFormat.MCAP:
         from .mcap_reader import mcap_info
 
-        return mcap_info(Path(path))
-    from .csv_reader import csv_info
+        data = mcap_info(Path(path))
+    else:
+        from .csv_reader import csv_info
 
-    return csv_info(Path(path), time_column=time_column, time_unit=time_unit)
+        data = csv_info(Path(path), time_column=time_column, time_unit=time_unit)
+    return with_pairs(data)
+
+
+def numeric_fields(data: dict) -> dict[str, list[str]]:
+    """The numeric selectors of an info dict, per topic (``""`` for a table's columns).
+
+    Parameters
+    ----------
+    data : dict
+        What a reader's ``*_info`` returns: ``channels`` (each with ``topic`` and ``fields``) and/or
+        ``columns`` (each with ``selector`` and ``numeric``).
+    """
+    topics: dict[str, list[str]] = {}
+    for ch in data.get("channels") or []:
+        fields = [str(f) for f in ch.get("fields") or []]
+        if fields:
+            topics.setdefault(str(ch.get("topic", "")), []).extend(fields)
+    columns = [str(c.get("selector", c.get("name", ""))) for c in data.get("columns") or []
+               if c.get("numeric")]
+    if columns:
+        topics.setdefault("", []).extend(columns)
+    return topics
+
+
+def with_pairs(data: dict) -> dict:
+    """Add ``pairs`` to a reader's info dict: the likely setpoint/state pairs (:mod:`mcs_replay.pairing`).
+
+    Parameters
+    ----------
+    data : dict
+        A reader's info dict (see :func:`numeric_fields`); changed in place.
+
+    Returns
+    -------
+    dict
+        ``data``, with ``pairs``: a list of ``{setpoint, state, name, why}``.
+    """
+    from ..pairing import find_pairs
+
+    data["pairs"] = [p.as_dict() for p in find_pairs(numeric_fields(data))]
+    return data
