@@ -11,6 +11,7 @@ import typer
 from ..io import TimeUnit
 from .app import State, app
 from .common import FilterOpt, MeasuredOpt, RateOpt, SetpointOpt, Stages, TimeColumnOpt, TimeUnitOpt, console
+from .config import with_session
 
 
 def _filter_summary_rows(result: Any) -> list[tuple[str, str, str, str, str]]:
@@ -119,6 +120,7 @@ def _print_pairs(out: Any, data: dict) -> None:
 
 
 @app.command("filter")
+@with_session
 def filter_(
     log: Annotated[Path, typer.Argument(help="An MCAP or CSV log.")],
     setpoint: SetpointOpt,

@@ -10,9 +10,11 @@ import typer
 from ..io import TimeUnit
 from .app import State, app
 from .common import MeasuredOpt, SetpointOpt, Stages, TimeColumnOpt, TimeUnitOpt, console, fmt
+from .config import with_session
 
 
 @app.command()
+@with_session
 def replay(
     log: Annotated[Path, typer.Argument(help="An MCAP or CSV log.")],
     setpoint: SetpointOpt,

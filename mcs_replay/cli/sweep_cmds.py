@@ -10,11 +10,13 @@ import typer
 from ..io import TimeUnit
 from .app import app
 from .common import MeasuredOpt, ProgressBar, SetpointOpt, TimeColumnOpt, TimeUnitOpt, console, fmt
+from .config import with_session
 
 _TOP = 10
 
 
 @app.command()
+@with_session
 def sweep(
     logs: Annotated[list[Path], typer.Argument(
         help="MCAP or CSV logs; each gives one row per setting and axis.")],

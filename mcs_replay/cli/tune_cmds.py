@@ -10,9 +10,11 @@ import typer
 from ..io import TimeUnit
 from .app import app
 from .common import MeasuredOpt, SetpointOpt, Stages, TimeColumnOpt, TimeUnitOpt, console, fmt
+from .config import with_session
 
 
 @app.command()
+@with_session
 def tune(
     logs: Annotated[list[Path], typer.Argument(
         help="One or more MCAP or CSV logs, read with the same selectors.")],
@@ -118,6 +120,7 @@ def _print_tune(report: Any) -> None:
 
 
 @app.command()
+@with_session
 def fit(
     log: Annotated[Path, typer.Argument(help="An MCAP or CSV log with the command sent and the reading.")],
     measured: Annotated[str, typer.Option(

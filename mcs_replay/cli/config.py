@@ -1,0 +1,151 @@
+"""``--config SESSION.toml`` for every command that processes a log, in one place.
+
+:func:`with_session` adds the option to a command. The option is eager: click
+reads it before the command's other parameters and its callback loads the file
+(:func:`mcs_replay.session.load_session`) into ``ctx.default_map``, so each key
+becomes the default of the option of the same long name. A flag on the command
+line therefore wins, and a list option given on the command line (``-s``,
+``-m``, ``-f``, ``--run``) replaces the file's list as a whole. Keys a command
+has no option for are left alone, so one file serves every command.
+
+``[gains]`` is not a plain default: in closed loop (``--plant`` set) the gains
+fill in what each ``--run`` (replay, tune's start) or sweep grid (``-f``) does
+not set itself -- ``[gains.NAME]`` for the runs of filter NAME, the numbers at
+the top of ``[gains]`` for every run (sweep: as ``--gains``). ``--gains`` on the
+command line replaces the file's ``[gains]`` as a whole.
+"""
+
+from __future__ import annotations
+
+import functools
+import inspect
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Annotated, Any, TypeVar
+
+import typer
+
+__all__ = ["ConfigOpt", "with_session"]
+
+_META = "mcs_replay.session"
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+@dataclass
+class _Use:
+    """The loaded session of one command call and the single-valued options it gave a list to."""
+
+    session: Any
+    lists: dict[str, tuple[str, int]] = field(default_factory=dict)  # param name -> (key, entries)
+
+
+def _long_options(command: Any) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for p in command.params:
+        for o in p.opts:
+            if o.startswith("--"):
+                out[o[2:]] = p
+    return out
+
+
+def _load(ctx: typer.Context, param: typer.CallbackParam, value: Path | None) -> Path | None:
+    if value is None:
+        return None
+    from ..session import load_session
+
+    session = load_session(value)
+    use = _Use(session)
+    options = _long_options(ctx.command)
+    defaults: dict[str, Any] = {}
+    for name, v in session.options().items():
+        p = options.get(name)
+        if p is None or p.name == param.name or name == "gains" or p.name is None:
+            continue
+        if isinstance(v, list) and not getattr(p, "multiple", False):
+            if len(v) > 1:
+                use.lists[p.name] = (name, len(v))
+            v = v[0]
+        defaults[p.name] = v
+    ctx.default_map = {**(ctx.default_map or {}), **defaults}
+    ctx.meta[_META] = use
+    return value
+
+
+ConfigOpt = Annotated[Path | None, typer.Option(
+    "--config", metavar="SESSION.toml", is_eager=True, callback=_load,
+    help="A session file (TOML; see `mcs-replay init`): its keys are this command's long options, and "
+    "flags given here override them.")]
+
+
+def _source(ctx: typer.Context, name: str) -> str:
+    """Where a parameter's value came from (COMMANDLINE, DEFAULT_MAP, DEFAULT...), by the enum's name:
+    typer may bundle its own click, whose ParameterSource is not click's."""
+    src = ctx.get_parameter_source(name)
+    return getattr(src, "name", "")
+
+
+def _apply(use: _Use, ctx: typer.Context, kwargs: dict[str, Any]) -> None:
+    from ..exceptions import SpecError
+    from ..session import spec_filter_name, spec_with_gains
+
+    session = use.session
+    for pname, (key, n) in use.lists.items():
+        if _source(ctx, pname) == "DEFAULT_MAP":
+            raise SpecError(f"this command takes one --{key}; the file lists {n} (give --{key} on the "
+                            "command line)", source=str(session.path), where=f"key {key!r}")
+    options = _long_options(ctx.command)
+    plant, gains_opt = options.get("plant"), options.get("gains")
+    if not session.has_gains or plant is None or kwargs.get(plant.name or "") is None:
+        return
+    if gains_opt is not None and gains_opt.name is not None:
+        if _source(ctx, gains_opt.name) == "COMMANDLINE":
+            return  # --gains replaces the file's [gains]
+        if session.gains:
+            kwargs[gains_opt.name] = ",".join(f"{k}={v!r}" for k, v in session.gains.items())
+        per_filter = session.filter_gains
+        grids = options.get("filter")
+        if grids is not None and grids.name and per_filter:
+            kwargs[grids.name] = [spec_with_gains(s, per_filter.get(spec_filter_name(s), {}))
+                                  for s in kwargs.get(grids.name) or []]
+        return
+    runs = options.get("run")
+    if runs is None or not runs.name:
+        return
+    value = kwargs.get(runs.name)
+    if isinstance(value, str):
+        kwargs[runs.name] = spec_with_gains(value, session.gains_for(spec_filter_name(value)))
+    elif value:
+        kwargs[runs.name] = [spec_with_gains(s, session.gains_for(spec_filter_name(s))) for s in value]
+
+
+def with_session(func: F) -> F:
+    """Give a typer command ``--config SESSION.toml`` (put it under ``@app.command()``).
+
+    Parameters
+    ----------
+    func : callable
+        The command; its parameters are unchanged, the wrapper takes ``config`` and the click context.
+
+    Returns
+    -------
+    callable
+        The command with the option added; it runs ``func`` with the session's defaults and gains applied.
+    """
+    sig = inspect.signature(func, eval_str=True)
+    extra = [inspect.Parameter("config", inspect.Parameter.KEYWORD_ONLY, default=None, annotation=ConfigOpt),
+             inspect.Parameter("session_ctx", inspect.Parameter.KEYWORD_ONLY, annotation=typer.Context)]
+    params = [*sig.parameters.values(), *extra]
+
+    @functools.wraps(func)
+    def wrapper(*args: Any, config: Path | None = None, session_ctx: typer.Context | None = None,
+                **kwargs: Any) -> Any:
+        use = session_ctx.meta.get(_META) if session_ctx is not None else None
+        if use is not None:
+            _apply(use, session_ctx, kwargs)
+        return func(*args, **kwargs)
+
+    wrapper.__signature__ = sig.replace(parameters=params)  # type: ignore[attr-defined]
+    wrapper.__annotations__ = {p.name: p.annotation for p in params}
+    del wrapper.__wrapped__  # typer must see the new signature, not the wrapped one
+    return wrapper  # type: ignore[return-value]

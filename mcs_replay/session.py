@@ -1,0 +1,508 @@
+"""Session files: a command's options kept in a TOML file (``--config session.toml``).
+
+A session file names, once, how to read a log and what to do with it: the
+setpoints and measured states, the rate, the time column, the filters, the
+plant and its runs, the gains, the metric, the outputs. Its keys are the long
+options of the commands (``setpoint``, ``time-column``, ``plant-params``...;
+``_`` may stand for ``-``), so one file serves ``filter``, ``replay``,
+``sweep``, ``tune`` and ``fit``: each command takes the keys it has an option
+for and leaves the others. A flag on the command line overrides the key of
+the same name; a list (``setpoint``, ``measured``, ``filter``, ``run``) is
+replaced as a whole, never merged. Relative paths in the file are relative
+to the file's folder.
+
+The file is parsed with :mod:`tomllib` and checked here -- every key known,
+every value of its type -- and nothing in it is evaluated: specs stay strings
+that the commands parse as they parse their flags. ``[gains]`` holds gains
+for every run (``kp = 45``) and, in sub-tables, for the runs of one filter
+(``[gains.mcs]``); they fill in the gains a run or a sweep grid does not set.
+
+This module does no CLI work: :func:`load_session` gives a :class:`Session`,
+whose :meth:`Session.options` are the commands' defaults.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import re
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
+from enum import Enum
+from pathlib import Path
+from typing import Any
+
+from .exceptions import InputError, SpecError
+
+__all__ = ["KEYS", "Session", "load_session", "spec_with_gains"]
+
+_IDENT_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+_TOML_POS_RE = re.compile(r"\s*\(at line (\d+), column (\d+)\)\s*$")
+_TOML_EOF_RE = re.compile(r"\s*\(at end of document\)\s*$")
+
+
+class Kind(Enum):
+    """How a key's value is written and checked."""
+
+    SIGNALS = "signals"  # list of [NAME=]SELECTOR[*SCALE] strings or {name, selector, scale} tables
+    SPECS = "specs"  # list of NAME[:key=value,...] strings or {name = ..., key = value} tables
+    STR = "str"
+    FLOAT = "float"
+    INT = "int"
+    BOOL = "bool"
+    PATH = "path"
+    NAMES = "names"  # "a,b" or ["a", "b"]
+    NOISE = "noise"  # "sensor=S,process=P" or {sensor = S, process = P}
+    BOUNDS = "bounds"  # "kp=1:100" or {kp = "1:100"} or {kp = [1, 100]}
+    GAINS = "gains"  # "kp=45,ki=4.5" or {kp = 45, mcs = {kp = 40}}
+    TIME_UNIT = "time_unit"
+
+
+@dataclass(frozen=True)
+class Key:
+    """One session key: the option it stands for and how its value is checked.
+
+    Attributes
+    ----------
+    name : str
+        The key, the same as the command's long option without ``--``.
+    kind : Kind
+        The value's form.
+    doc : str
+        What it sets, for error messages.
+    """
+
+    name: str
+    kind: Kind
+    doc: str
+
+    @property
+    def attr(self) -> str:
+        """The :class:`Session` field that holds the value."""
+        return self.name.replace("-", "_")
+
+
+KEYS: dict[str, Key] = {k.name: k for k in (
+    Key("setpoint", Kind.SIGNALS, "the setpoint streams (-s)"),
+    Key("measured", Kind.SIGNALS, "the measured states (-m)"),
+    Key("command", Kind.SIGNALS, "fit: the controller output sent (-u)"),
+    Key("filter", Kind.SPECS, "filter: reference generators; sweep: grids (-f)"),
+    Key("run", Kind.SPECS, "replay/tune: runs of a generator plus gains (--run)"),
+    Key("rate", Kind.FLOAT, "the control rate, Hz"),
+    Key("start", Kind.FLOAT, "window start, s"),
+    Key("end", Kind.FLOAT, "window end, s"),
+    Key("time-column", Kind.STR, "CSV: the time column"),
+    Key("time-unit", Kind.TIME_UNIT, "CSV: the time column's unit"),
+    Key("plant", Kind.STR, "the plant model (helicopter, quadrotor)"),
+    Key("mode", Kind.STR, "quadrotor: position or attitude"),
+    Key("mode-compare", Kind.STR, "fair or paper"),
+    Key("noise", Kind.NOISE, "noise std: sensor, process"),
+    Key("seed", Kind.INT, "the noise's (and the swarm's) seed"),
+    Key("plant-params", Kind.PATH, "a TOML file of plant parameters"),
+    Key("gains", Kind.GAINS, "controller gains: for every run, or per filter in sub-tables"),
+    Key("metric", Kind.STR, "the metric to rank by or minimize"),
+    Key("params", Kind.NAMES, "tune/fit: the parameters to tune or fit"),
+    Key("bounds", Kind.BOUNDS, "tune: search bounds"),
+    Key("budget", Kind.INT, "tune: evaluations"),
+    Key("particles", Kind.INT, "tune: the swarm's size"),
+    Key("jobs", Kind.INT, "sweep: worker processes"),
+    Key("segment", Kind.FLOAT, "fit: multiple-shooting segment, s"),
+    Key("out", Kind.PATH, "the output file (-o)"),
+    Key("rrd", Kind.PATH, "a Rerun recording to write"),
+    Key("table", Kind.PATH, "a metrics table to write"),
+    Key("summary", Kind.PATH, "sweep: a summary table to write"),
+    Key("json", Kind.PATH, "tune: the history as JSON"),
+    Key("quiet", Kind.BOOL, "no progress on stderr"),
+)}
+"""Every key a session file may hold, by name."""
+
+
+@dataclass(frozen=True)
+class Session:
+    """A checked session file: each key's value in the form the command line takes, or None if not set.
+
+    Attributes
+    ----------
+    path : Path
+        The file.
+    setpoint, measured, command : tuple of str or None
+        Signal specs ``NAME=SELECTOR*SCALE``.
+    filter, run : tuple of str or None
+        Filter / run / grid specs ``NAME:key=value,...``, without the gains of ``[gains]``.
+    gains : dict of str to float
+        Gains for every run or grid (the numbers at the top of ``[gains]``).
+    filter_gains : dict of str to dict of str to float
+        Gains per filter name (the sub-tables of ``[gains]``); they win over :attr:`gains`.
+    rate, start, end, segment : float or None
+        Numbers (Hz, s).
+    seed, budget, particles, jobs : int or None
+        Integers.
+    time_column, time_unit, plant, mode, mode_compare, metric, params, bounds, noise : str or None
+        Strings as the flags take them.
+    plant_params, out, rrd, table, summary, json : Path or None
+        Paths, resolved against the file's folder.
+    quiet : bool or None
+        No progress.
+    """
+
+    path: Path
+    setpoint: tuple[str, ...] | None = None
+    measured: tuple[str, ...] | None = None
+    command: tuple[str, ...] | None = None
+    filter: tuple[str, ...] | None = None
+    run: tuple[str, ...] | None = None
+    rate: float | None = None
+    start: float | None = None
+    end: float | None = None
+    time_column: str | None = None
+    time_unit: str | None = None
+    plant: str | None = None
+    mode: str | None = None
+    mode_compare: str | None = None
+    noise: str | None = None
+    seed: int | None = None
+    plant_params: Path | None = None
+    gains: dict[str, float] = field(default_factory=dict)
+    filter_gains: dict[str, dict[str, float]] = field(default_factory=dict)
+    metric: str | None = None
+    params: str | None = None
+    bounds: str | None = None
+    budget: int | None = None
+    particles: int | None = None
+    jobs: int | None = None
+    segment: float | None = None
+    out: Path | None = None
+    rrd: Path | None = None
+    table: Path | None = None
+    summary: Path | None = None
+    json: Path | None = None
+    quiet: bool | None = None
+
+    @property
+    def has_gains(self) -> bool:
+        """Whether ``[gains]`` sets any gain."""
+        return bool(self.gains or self.filter_gains)
+
+    def gains_for(self, filter_name: str) -> dict[str, float]:
+        """The session's gains for the runs of one filter: ``[gains.NAME]`` over ``[gains]``.
+
+        Parameters
+        ----------
+        filter_name : str
+            The filter (``mcs``, ``fd``...).
+        """
+        return {**self.gains, **self.filter_gains.get(filter_name, {})}
+
+    def options(self) -> dict[str, Any]:
+        """The keys set, by long option name, in the command line's form.
+
+        Lists stay lists (of str); paths become str; ``gains`` is the ``--gains`` text of the gains for
+        every run (the per-filter ones are in :attr:`filter_gains`).
+        """
+        out: dict[str, Any] = {}
+        for key in KEYS.values():
+            if key.kind is Kind.GAINS:
+                if self.gains:
+                    out[key.name] = _gains_text(self.gains)
+                continue
+            v = getattr(self, key.attr)
+            if v is None:
+                continue
+            out[key.name] = list(v) if isinstance(v, tuple) else str(v) if isinstance(v, Path) else v
+        return out
+
+
+def _num(v: float) -> str:
+    """A number as a spec takes it: integers without a point, floats in the shortest exact form."""
+    if isinstance(v, int):
+        return str(v)
+    return str(int(v)) if float(v).is_integer() and abs(v) < 1e15 else repr(float(v))
+
+
+def _gains_text(gains: Mapping[str, float]) -> str:
+    return ",".join(f"{k}={_num(v)}" for k, v in gains.items())
+
+
+def spec_with_gains(spec: str, gains: Mapping[str, float]) -> str:
+    """Add to a run or grid spec the gains it does not set itself.
+
+    Parameters
+    ----------
+    spec : str
+        ``NAME[:key=value,...]`` (a ``--run`` or a sweep ``-f`` grid).
+    gains : mapping of str to float
+        The gains to fill in.
+
+    Returns
+    -------
+    str
+        The spec, with ``,key=value`` appended for every gain it lacks (``NAME:`` added if it had no
+        parameters); the spec unchanged when it sets them all.
+    """
+    name, _, rest = spec.partition(":")
+    have = {item.partition("=")[0].strip() for item in rest.split(",") if item.strip()}
+    extra = {k: v for k, v in gains.items() if k not in have}
+    if not extra:
+        return spec
+    body = rest.strip().rstrip(",")
+    return f"{name.strip()}:{body + ',' if body else ''}{_gains_text(extra)}"
+
+
+def spec_filter_name(spec: str) -> str:
+    """The filter name of a run or grid spec (the text before ``:``).
+
+    Parameters
+    ----------
+    spec : str
+        ``NAME[:key=value,...]``.
+    """
+    return spec.partition(":")[0].strip()
+
+
+class _Checker:
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.base = path.parent
+
+    def fail(self, where: str, message: str) -> SpecError:
+        return SpecError(message, source=str(self.path), where=f"key {where!r}")
+
+    @staticmethod
+    def _what(v: Any) -> str:
+        t = {bool: "a boolean", int: "an integer", float: "a number", str: "a string", list: "an array",
+             dict: "a table"}.get(type(v), type(v).__name__)
+        shown = repr(v)
+        return f"{t} ({shown if len(shown) <= 40 else shown[:37] + '...'})"
+
+    def number(self, where: str, v: Any) -> float:
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise self.fail(where, f"expected a number, got {self._what(v)}")
+        if not math.isfinite(v):
+            raise self.fail(where, f"expected a finite number, got {v!r}")
+        return float(v)
+
+    def integer(self, where: str, v: Any) -> int:
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise self.fail(where, f"expected an integer, got {self._what(v)}")
+        return v
+
+    def string(self, where: str, v: Any) -> str:
+        if not isinstance(v, str):
+            raise self.fail(where, f"expected a string, got {self._what(v)}")
+        if not v.strip():
+            raise self.fail(where, "expected a non-empty string")
+        return v
+
+    def ident(self, where: str, v: Any) -> str:
+        s = self.string(where, v)
+        if not _IDENT_RE.match(s):
+            raise self.fail(where, f"{s!r} is not a name (letters, digits, _)")
+        return s
+
+    def listed(self, where: str, v: Any) -> list[Any]:
+        if isinstance(v, (str, dict)):
+            return [v]
+        if not isinstance(v, list):
+            raise self.fail(where, f"expected a string, a table or an array of them, got {self._what(v)}")
+        if not v:
+            raise self.fail(where, "expected at least one entry")
+        return v
+
+    def signal(self, where: str, v: Any) -> str:
+        if isinstance(v, str):
+            return self.string(where, v)
+        if not isinstance(v, dict):
+            raise self.fail(where, f"expected a spec string or a table {{name, selector, scale}}, got "
+                                   f"{self._what(v)}")
+        unknown = set(v) - {"name", "selector", "scale"}
+        if unknown:
+            raise self.fail(f"{where}.{sorted(unknown)[0]}", "unknown key (a signal takes name, selector, "
+                                                            "scale)")
+        if "selector" not in v:
+            raise self.fail(where, "a signal table needs selector")
+        sel = self.string(f"{where}.selector", v["selector"]).strip()
+        name = self.ident(f"{where}.name", v["name"]) if "name" in v else None
+        text = f"{name}={sel}" if name else sel
+        if "scale" in v:
+            scale = self.number(f"{where}.scale", v["scale"])
+            if scale == 0.0:
+                raise self.fail(f"{where}.scale", "the scale must not be 0")
+            text += f"*{_num(scale)}"
+        return text
+
+    def spec(self, where: str, v: Any) -> str:
+        if isinstance(v, str):
+            return self.string(where, v)
+        if not isinstance(v, dict):
+            raise self.fail(where, f"expected a spec string or a table {{name = ..., key = value}}, got "
+                                   f"{self._what(v)}")
+        if "name" not in v:
+            raise self.fail(where, "a spec table needs name (the filter)")
+        name = self.ident(f"{where}.name", v["name"])
+        items = []
+        for k, val in v.items():
+            if k == "name":
+                continue
+            self.ident(f"{where}.{k}", k)
+            if isinstance(val, str):
+                text = self.string(f"{where}.{k}", val).strip()
+                if "," in text or "=" in text:
+                    raise self.fail(f"{where}.{k}", f"{text!r} holds ',' or '=' (one value per key)")
+            else:
+                text = _num(self.number(f"{where}.{k}", val))
+            items.append(f"{k}={text}")
+        return f"{name}:{','.join(items)}" if items else name
+
+    def pairs_text(self, where: str, v: Any, value: Any) -> str:
+        """A ``key=value,...`` flag from a table, each value checked by ``value(where, v) -> str``."""
+        if isinstance(v, str):
+            return self.string(where, v)
+        if not isinstance(v, dict):
+            raise self.fail(where, f"expected a string or a table, got {self._what(v)}")
+        items = []
+        for k, val in v.items():
+            self.ident(f"{where}.{k}", k)
+            items.append(f"{k}={value(f'{where}.{k}', val)}")
+        return ",".join(items)
+
+    def bound(self, where: str, v: Any) -> str:
+        if isinstance(v, list):
+            if len(v) != 2:
+                raise self.fail(where, "expected [low, high]")
+            return f"{_num(self.number(where, v[0]))}:{_num(self.number(where, v[1]))}"
+        return self.string(where, v).strip()
+
+    def gains(self, where: str, v: Any) -> tuple[dict[str, float], dict[str, dict[str, float]]]:
+        flat: dict[str, float] = {}
+        per: dict[str, dict[str, float]] = {}
+        if isinstance(v, str):
+            for item in v.split(","):
+                if not item.strip():
+                    continue
+                k, eq, val = (p.strip() for p in item.partition("="))
+                if not eq:
+                    raise self.fail(where, f"{item.strip()!r} is not gain=value")
+                self.ident(where, k)
+                try:
+                    flat[k] = self.number(f"{where}.{k}", float(val))
+                except ValueError:
+                    raise self.fail(f"{where}.{k}", f"expected a number, got {val!r}") from None
+            return flat, per
+        if not isinstance(v, dict):
+            raise self.fail(where, f"expected a table (kp = 45; [gains.mcs] kp = 40) or a string "
+                                   f"'kp=45,ki=4.5', got {self._what(v)}")
+        for k, val in v.items():
+            self.ident(f"{where}.{k}", k)
+            if isinstance(val, dict):
+                per[k] = {}
+                for g, gv in val.items():
+                    per[k][self.ident(f"{where}.{k}.{g}", g)] = self.number(f"{where}.{k}.{g}", gv)
+            else:
+                flat[k] = self.number(f"{where}.{k}", val)
+        return flat, per
+
+    def file(self, where: str, v: Any) -> Path:
+        p = Path(self.string(where, v)).expanduser()
+        return p if p.is_absolute() else self.base / p
+
+
+def _read(path: Path) -> dict[str, Any]:
+    try:
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        raise InputError("no such session file", source=str(path)) from None
+    except IsADirectoryError:
+        raise InputError("is a directory, not a session file", source=str(path)) from None
+    except OSError as e:
+        raise InputError(f"cannot read: {e.strerror}", source=str(path)) from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise InputError(f"not UTF-8 text (byte {e.start})", source=str(path)) from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        msg = str(e)
+        m = _TOML_POS_RE.search(msg)
+        if m:
+            raise InputError(f"not TOML: {msg[: m.start()]} (column {m.group(2)})", source=str(path),
+                             where=f"line {m.group(1)}") from None
+        m = _TOML_EOF_RE.search(msg)
+        if m:
+            last = len(text.rstrip("\n").split("\n"))
+            raise InputError(f"not TOML: {msg[: m.start()]} (at the end of the file)", source=str(path),
+                             where=f"line {last}") from None
+        raise InputError(f"not TOML: {msg}", source=str(path)) from None
+
+
+def load_session(path: Path) -> Session:
+    """Read and check a session file; nothing in it is evaluated.
+
+    Parameters
+    ----------
+    path : Path
+        The TOML file.
+
+    Returns
+    -------
+    Session
+        Every key's value in the command line's form; relative paths joined to the file's folder.
+
+    Raises
+    ------
+    InputError
+        If the file is missing, unreadable, not UTF-8 or not TOML (naming the line).
+    SpecError
+        On an unknown key (with the closest known one) or a value of the wrong type (naming the key).
+    """
+    path = Path(path)
+    data = _read(path)
+    c = _Checker(path)
+    values: dict[str, Any] = {}
+    for raw_key, v in data.items():
+        name = raw_key.replace("_", "-")
+        key = KEYS.get(name)
+        if key is None:
+            close = difflib.get_close_matches(name, list(KEYS), n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else f" (keys: {', '.join(KEYS)})"
+            if name in ("log", "logs"):
+                hint = " (the log is named on the command line)"
+            raise c.fail(raw_key, f"unknown key{hint}")
+        if key.attr in values or (key.kind is Kind.GAINS and "filter_gains" in values):
+            raise c.fail(raw_key, "given twice (as - and _)")
+        k = raw_key
+        if key.kind is Kind.SIGNALS:
+            values[key.attr] = tuple(c.signal(f"{k}[{i}]", x) for i, x in enumerate(c.listed(k, v)))
+        elif key.kind is Kind.SPECS:
+            values[key.attr] = tuple(c.spec(f"{k}[{i}]", x) for i, x in enumerate(c.listed(k, v)))
+        elif key.kind is Kind.STR:
+            values[key.attr] = c.string(k, v)
+        elif key.kind is Kind.FLOAT:
+            values[key.attr] = c.number(k, v)
+        elif key.kind is Kind.INT:
+            values[key.attr] = c.integer(k, v)
+        elif key.kind is Kind.BOOL:
+            if not isinstance(v, bool):
+                raise c.fail(k, f"expected true or false, got {c._what(v)}")
+            values[key.attr] = v
+        elif key.kind is Kind.PATH:
+            values[key.attr] = c.file(k, v)
+        elif key.kind is Kind.NAMES:
+            names = c.listed(k, v) if isinstance(v, list) else [v]
+            values[key.attr] = ",".join(c.string(f"{k}[{i}]", x).strip() for i, x in enumerate(names))
+        elif key.kind is Kind.NOISE:
+            values[key.attr] = c.pairs_text(k, v, lambda w, x: _num(c.number(w, x)))
+        elif key.kind is Kind.BOUNDS:
+            values[key.attr] = c.pairs_text(k, v, c.bound)
+        elif key.kind is Kind.GAINS:
+            values["gains"], values["filter_gains"] = c.gains(k, v)
+        elif key.kind is Kind.TIME_UNIT:
+            from .io import TimeUnit
+
+            unit = c.string(k, v)
+            if unit not in {u.value for u in TimeUnit}:
+                raise c.fail(k, f"unknown unit {unit!r} ({', '.join(u.value for u in TimeUnit)})")
+            values[key.attr] = unit
+    known = {f.name for f in fields(Session)}
+    return Session(path=path, **{a: x for a, x in values.items() if a in known})
