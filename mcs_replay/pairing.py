@@ -203,8 +203,7 @@ def _joystick_pairs(topics: Mapping[str, Sequence[str]]) -> list[Pair]:
                 m = _JOY_AXIS_RE.search(_relative(topic, f))
                 if m:
                     pairs.append(Pair(f, None, f"axis_{m.group(2)}",
-                                      "joystick axis: a pilot's command (which state it drives is the "
-                                      "pilot's mapping)"))
+                                      "joystick axis (the state it drives is the pilot's mapping)"))
     return pairs
 
 

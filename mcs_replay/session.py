@@ -506,3 +506,138 @@ def load_session(path: Path) -> Session:
             values[key.attr] = unit
     known = {f.name for f in fields(Session)}
     return Session(path=path, **{a: x for a, x in values.items() if a in known})
+
+
+DEFAULT_FILTERS = ("mcs", "fd:tau=0.02,tau2=0.99,label=conventional")
+"""What ``init`` writes as ``filter``: MCS at its default ratio, the paper's conventional filter (eq. 23)."""
+
+
+def _snap(raw: float) -> float:
+    """A rate as the pipeline infers it (:func:`mcs_replay.grid.infer_rate`): within 0.5 % of a whole number
+    of Hz, that number; else four significant digits."""
+    whole = round(raw)
+    if whole >= 1 and abs(raw - whole) <= 0.005 * raw:
+        return float(whole)
+    return round(raw, 3 - math.floor(math.log10(raw)))
+
+
+def _rate_of(info: Mapping[str, Any], selector: str) -> tuple[float | None, str]:
+    """The inferred rate of a selector's stream, and where it came from."""
+    if info.get("rate_hz"):
+        return _snap(float(info["rate_hz"])), "the median sample interval of the time column"
+    for ch in info.get("channels") or []:
+        topic = str(ch.get("topic", ""))
+        inner = selector[selector.find("(") + 1:] if "(" in selector else selector
+        if topic and (inner == topic or inner.startswith(topic + ".") or inner.startswith(topic + "[")):
+            rate = ch.get("median_rate_hz")
+            if rate:
+                return _snap(float(rate)), f"the median sample interval of {topic}"
+    return None, ""
+
+
+def starter_text(info: Mapping[str, Any], log: str, *, time_column: str | None = None,
+                 time_unit: str = "s") -> str:
+    """A commented session file for a log, from what ``info`` found in it.
+
+    Parameters
+    ----------
+    info : mapping
+        The log's info dict (:func:`mcs_replay.io.readers.log_info`, with ``pairs``).
+    log : str
+        The log's name, for the header comment.
+    time_column : str, optional
+        CSV: the time column given to ``info`` (default: the one it found).
+    time_unit : str
+        CSV: the time column's unit.
+
+    Returns
+    -------
+    str
+        TOML that :func:`load_session` reads back: the likely setpoint/state pairs as ``setpoint`` and
+        ``measured``, the inferred ``rate``, the CSV time column, a default ``filter`` list, and a
+        commented closed-loop section.
+    """
+    import tomlkit
+
+    pairs = list(info.get("pairs") or [])
+    doc = tomlkit.document()
+    for line in (
+        f"mcs-replay session file, written by `mcs-replay init {log}`.",
+        "Use it with --config on filter, replay, sweep, tune and fit: each key is the long option of the",
+        "same name, and a flag on the command line overrides it (a list such as setpoint is replaced as a",
+        "whole). Each command takes the keys it has an option for. Relative paths are relative to this",
+        "file's folder. Nothing here is evaluated.",
+    ):
+        doc.add(tomlkit.comment(line))
+    doc.add(tomlkit.nl())
+    if pairs:
+        doc.add(tomlkit.comment("The setpoints (-s): name, selector and, optionally, scale (e.g. 0.5"))
+        doc.add(tomlkit.comment("turns a stick's [-1, 1] into rad). Found by their names: check them"))
+        doc.add(tomlkit.comment("(mcs-replay info)."))
+        sp = tomlkit.array()
+        for p in pairs:
+            t = tomlkit.inline_table()
+            t.update({"name": p["name"], "selector": p["setpoint"]})
+            sp.add_line(t, comment=p["why"])
+        sp.add_line(indent="")
+        doc.add("setpoint", sp)
+        known = [p for p in pairs if p.get("state")]
+        if known:
+            doc.add(tomlkit.comment("The measured state of each setpoint of the same name (-m)."))
+            ms = tomlkit.array()
+            for p in known:
+                t = tomlkit.inline_table()
+                t.update({"name": p["name"], "selector": p["state"]})
+                ms.add_line(t)
+            ms.add_line(indent="")
+            doc.add("measured", ms)
+        if len(known) < len(pairs):
+            taken = {p["setpoint"] for p in pairs} | {p["state"] for p in known}
+            from .io.readers import numeric_fields
+
+            candidates = [f for fields_ in numeric_fields(dict(info)).values() for f in fields_
+                          if f not in taken and not re.search(r"(stamp|\.sec|nanosec|buttons)", f)][:8]
+            free = next(p["name"] for p in pairs if not p.get("state"))
+            doc.add(tomlkit.comment("No state is known for some setpoints (joystick axes: the pilot's"))
+            doc.add(tomlkit.comment("mapping decides). Name one per setpoint, e.g.:"))
+            doc.add(tomlkit.comment(f'measured = [{{name = "{free}", selector = "'
+                                    f'{candidates[0] if candidates else "STATE"}"}}]'))
+            if candidates:
+                doc.add(tomlkit.comment("candidates: " + ", ".join(candidates)))
+    else:
+        doc.add(tomlkit.comment("No setpoint/state pair was found by name: name them (see mcs-replay info):"))
+        doc.add(tomlkit.comment('setpoint = [{name = "x", selector = "SETPOINT"}]'))
+        doc.add(tomlkit.comment('measured = [{name = "x", selector = "STATE"}]'))
+    doc.add(tomlkit.nl())
+    rate, origin = _rate_of(info, pairs[0]["setpoint"]) if pairs else (None, "")
+    if rate is not None:
+        item = tomlkit.item(rate)
+        item.comment(f"Hz, inferred: {origin}; delete to infer it on each run")
+        doc.add("rate", item)
+    if info.get("format") == "csv" or info.get("time_column"):
+        col = time_column or info.get("time_column")
+        if col:
+            doc.add("time-column", str(col))
+        doc.add("time-unit", str(time_unit))
+    doc.add(tomlkit.comment("Reference generators (-f; see mcs-replay filters): MCS and the paper's"))
+    doc.add(tomlkit.comment("conventional filter. For sweep these are grids, e.g. mcs:ratio=0.01:0.5:50."))
+    doc.add("filter", list(DEFAULT_FILTERS))
+    doc.add(tomlkit.comment('out = "filtered.mcap"   # -o; or give -o on the command line'))
+    doc.add(tomlkit.comment('rrd = "filtered.rrd"'))
+    doc.add(tomlkit.nl())
+    for line in (
+        "--- closed loop: replay, sweep --plant, tune (uncomment and edit) ---",
+        'plant = "quadrotor"            # or "helicopter"',
+        'mode = "attitude"              # quadrotor: attitude (roll, pitch, yaw, z) or position (x, y, z,'
+        '                               # yaw)',
+        'plant-params = "plant.toml"    # e.g. from `mcs-replay fit ... -o plant.toml`',
+        'run = ["mcs:ratio=0.1", "fd"]  # replay/tune; default: the paper\'s two runs',
+        'metric = "istae"',
+        "",
+        "[gains]        # gains of every run or sweep grid that does not set them (default: the paper's)",
+        "kp = 45",
+        "[gains.mcs]    # gains of the runs of one filter only",
+        "kd = 20",
+    ):
+        doc.add(tomlkit.comment(line) if line else tomlkit.nl())
+    return tomlkit.dumps(doc)

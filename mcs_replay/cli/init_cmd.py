@@ -1,0 +1,45 @@
+"""The ``init`` command: a starter session file for a log."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from ..io import TimeUnit
+from .app import app
+from .common import TimeColumnOpt, TimeUnitOpt, err
+
+
+@app.command()
+def init(
+    log: Annotated[Path, typer.Argument(help="An MCAP or CSV log.")],
+    out: Annotated[Path, typer.Option("-o", "--out", help="The session file to write (.toml).")],
+    force: Annotated[bool, typer.Option("--force", help="Overwrite the file if it exists.")] = False,
+    time_column: TimeColumnOpt = None,
+    time_unit: TimeUnitOpt = TimeUnit.S,
+) -> None:
+    """Write a commented session file from what `info` finds: likely setpoint/state pairs, rate, filters.
+
+    Example: mcs-replay init samples/joystick_session.mcap -o session.toml, then
+    mcs-replay filter samples/joystick_session.mcap --config session.toml -o out.mcap
+    """
+    from ..exceptions import OutputError
+    from ..io.atomic import atomic_output
+    from ..io.readers import log_info
+    from ..session import load_session, starter_text
+
+    if out.suffix.lower() != ".toml":
+        raise OutputError("a session file is .toml", source=str(out))
+    if out.exists() and not force:
+        raise OutputError("exists (give --force to overwrite it)", source=str(out))
+    data = log_info(log, time_column=time_column, time_unit=time_unit)
+    text = starter_text(data, str(log), time_column=time_column, time_unit=time_unit.value)
+    with atomic_output(out) as tmp:
+        tmp.write_text(text, encoding="utf-8")
+        load_session(tmp)  # what init writes must load back
+    pairs = data.get("pairs") or []
+    err(f"mcs-replay: wrote {out}: {len(pairs)} setpoint{'s' if len(pairs) != 1 else ''}"
+        + (f" ({', '.join(p['name'] for p in pairs)})" if pairs else " (none found: edit the file)")
+        + f"; use it with --config {out}")
