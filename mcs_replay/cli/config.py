@@ -20,6 +20,7 @@ from __future__ import annotations
 import functools
 import inspect
 from collections.abc import Callable
+from contextvars import ContextVar
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Any, TypeVar
@@ -28,7 +29,6 @@ import typer
 
 __all__ = ["ConfigOpt", "with_session"]
 
-_META = "mcs_replay.session"
 F = TypeVar("F", bound=Callable[..., Any])
 
 
@@ -37,7 +37,14 @@ class _Use:
     """The loaded session of one command call and the single-valued options it gave a list to."""
 
     session: Any
+    ctx: typer.Context
     lists: dict[str, tuple[str, int]] = field(default_factory=dict)  # param name -> (key, entries)
+
+
+# The session of the command being parsed: set by the --config callback (which click runs, eagerly, for
+# every call, given or not), read by the command's wrapper. A context variable rather than a typer.Context
+# parameter, so that the commands' signatures gain only --config.
+_ACTIVE: ContextVar[_Use | None] = ContextVar("mcs_replay_session", default=None)
 
 
 def _long_options(command: Any) -> dict[str, Any]:
@@ -50,12 +57,13 @@ def _long_options(command: Any) -> dict[str, Any]:
 
 
 def _load(ctx: typer.Context, param: typer.CallbackParam, value: Path | None) -> Path | None:
+    _ACTIVE.set(None)
     if value is None:
         return None
     from ..session import load_session
 
     session = load_session(value)
-    use = _Use(session)
+    use = _Use(session, ctx)
     options = _long_options(ctx.command)
     defaults: dict[str, Any] = {}
     for name, v in session.options().items():
@@ -68,7 +76,7 @@ def _load(ctx: typer.Context, param: typer.CallbackParam, value: Path | None) ->
             v = v[0]
         defaults[p.name] = v
     ctx.default_map = {**(ctx.default_map or {}), **defaults}
-    ctx.meta[_META] = use
+    _ACTIVE.set(use)
     return value
 
 
@@ -85,11 +93,11 @@ def _source(ctx: typer.Context, name: str) -> str:
     return getattr(src, "name", "")
 
 
-def _apply(use: _Use, ctx: typer.Context, kwargs: dict[str, Any]) -> None:
+def _apply(use: _Use, kwargs: dict[str, Any]) -> None:
     from ..exceptions import SpecError
     from ..session import spec_filter_name, spec_with_gains
 
-    session = use.session
+    session, ctx = use.session, use.ctx
     for pname, (key, n) in use.lists.items():
         if _source(ctx, pname) == "DEFAULT_MAP":
             raise SpecError(f"this command takes one --{key}; the file lists {n} (give --{key} on the "
@@ -125,7 +133,7 @@ def with_session(func: F) -> F:
     Parameters
     ----------
     func : callable
-        The command; its parameters are unchanged, the wrapper takes ``config`` and the click context.
+        The command; its parameters are unchanged, the wrapper takes ``config`` too.
 
     Returns
     -------
@@ -133,16 +141,15 @@ def with_session(func: F) -> F:
         The command with the option added; it runs ``func`` with the session's defaults and gains applied.
     """
     sig = inspect.signature(func, eval_str=True)
-    extra = [inspect.Parameter("config", inspect.Parameter.KEYWORD_ONLY, default=None, annotation=ConfigOpt),
-             inspect.Parameter("session_ctx", inspect.Parameter.KEYWORD_ONLY, annotation=typer.Context)]
-    params = [*sig.parameters.values(), *extra]
+    params = [*sig.parameters.values(),
+              inspect.Parameter("config", inspect.Parameter.KEYWORD_ONLY, default=None, annotation=ConfigOpt)]
 
     @functools.wraps(func)
-    def wrapper(*args: Any, config: Path | None = None, session_ctx: typer.Context | None = None,
-                **kwargs: Any) -> Any:
-        use = session_ctx.meta.get(_META) if session_ctx is not None else None
-        if use is not None:
-            _apply(use, session_ctx, kwargs)
+    def wrapper(*args: Any, config: Path | None = None, **kwargs: Any) -> Any:
+        use = _ACTIVE.get()
+        _ACTIVE.set(None)
+        if config is not None and use is not None:
+            _apply(use, kwargs)
         return func(*args, **kwargs)
 
     wrapper.__signature__ = sig.replace(parameters=params)  # type: ignore[attr-defined]
