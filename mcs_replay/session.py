@@ -525,7 +525,7 @@ def _rate_of(info: Mapping[str, Any], selector: str) -> tuple[float | None, str]
     """The inferred rate of a selector's stream, and where it came from."""
     if info.get("rate_hz"):
         return _snap(float(info["rate_hz"])), "the median sample interval of the time column"
-    for ch in info.get("channels") or []:
+    for ch in info.get("channels") or [] if selector else []:
         topic = str(ch.get("topic", ""))
         inner = selector[selector.find("(") + 1:] if "(" in selector else selector
         if topic and (inner == topic or inner.startswith(topic + ".") or inner.startswith(topic + "[")):
@@ -609,7 +609,7 @@ def starter_text(info: Mapping[str, Any], log: str, *, time_column: str | None =
         doc.add(tomlkit.comment('setpoint = [{name = "x", selector = "SETPOINT"}]'))
         doc.add(tomlkit.comment('measured = [{name = "x", selector = "STATE"}]'))
     doc.add(tomlkit.nl())
-    rate, origin = _rate_of(info, pairs[0]["setpoint"]) if pairs else (None, "")
+    rate, origin = _rate_of(info, pairs[0]["setpoint"] if pairs else "")
     if rate is not None:
         item = tomlkit.item(rate)
         item.comment(f"Hz, inferred: {origin}; delete to infer it on each run")

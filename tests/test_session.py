@@ -267,3 +267,40 @@ def test_init_refuses_to_overwrite_unless_forced(tmp_path):
 def test_init_refuses_a_non_toml_name(tmp_path):
     proc = run_cli("init", str(HELI), "-o", "session.txt", cwd=tmp_path)
     assert proc.returncode == 2 and ".toml" in proc.stderr
+
+
+def test_readme_session_example_loads_and_runs(tmp_path):
+    from .conftest import REPO
+
+    blocks = re.findall(r"```toml\n(.*?)```", (REPO / "README.md").read_text(), flags=re.S)
+    assert blocks, "the README shows a session file"
+    path = _write(tmp_path / "readme.toml", blocks[0])
+    s = load_session(path)
+    assert s.setpoint and s.filter and s.out == tmp_path / "joy.mcap"
+    run_cli("filter", str(JOY), "--config", "readme.toml", "--end", "5", "-q", cwd=tmp_path, check=True)
+    assert (tmp_path / "joy.mcap").stat().st_size > 0
+
+
+def test_every_option_of_a_session_command_is_a_key():
+    """A new option of filter/replay/sweep/tune/fit needs a line in mcs_replay.session.KEYS."""
+    import typer.main
+
+    from mcs_replay.cli import app
+    from mcs_replay.session import KEYS
+
+    group = typer.main.get_command(app)
+    for name in ("filter", "replay", "sweep", "tune", "fit"):
+        command = group.commands[name]
+        longs = {o[2:] for p in command.params for o in p.opts if o.startswith("--")}
+        assert "config" in longs, name
+        missing = longs - set(KEYS) - {"config", "help"}
+        assert not missing, f"{name}: options with no session key: {sorted(missing)}"
+
+
+def test_init_without_pairs_writes_a_file_to_fill_in(tmp_path):
+    _write(tmp_path / "plain.csv", "t,a,b\n0,1,2\n0.01,1,2\n0.02,1,3\n")
+    proc = run_cli("init", "plain.csv", "-o", "s.toml", cwd=tmp_path, check=True)
+    assert "none found" in proc.stderr
+    s = load_session(tmp_path / "s.toml")
+    assert s.setpoint is None and s.time_column == "t" and s.rate == 100.0
+    assert "# setpoint = " in (tmp_path / "s.toml").read_text()

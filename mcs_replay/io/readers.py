@@ -72,7 +72,8 @@ def read_signals(path: Path, specs: Sequence[SignalSpec], *, time_column: str | 
 
 
 def log_info(path: Path, *, time_column: str | None = None, time_unit: TimeUnit = TimeUnit.S) -> dict:
-    """Describe a log: its streams, counts, span, rates and the numeric fields usable as selectors.
+    """Describe a log: its streams, counts, span, rates, the numeric fields usable as selectors, and
+    ``pairs``: the likely setpoint/state pairs among them (:func:`with_pairs`).
 
     Parameters
     ----------
