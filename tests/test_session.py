@@ -304,3 +304,18 @@ def test_init_without_pairs_writes_a_file_to_fill_in(tmp_path):
     s = load_session(tmp_path / "s.toml")
     assert s.setpoint is None and s.time_column == "t" and s.rate == 100.0
     assert "# setpoint = " in (tmp_path / "s.toml").read_text()
+
+
+def test_outputs_record_the_equivalent_command_line(tmp_path):
+    from mcap.reader import make_reader
+
+    _write(tmp_path / "s.toml", "setpoint = [{name = 'roll', selector = '/joy.axes[0]', scale = 0.5}]\n"
+                                "filter = ['mcs:ratio=0.06']\nend = 5.0\nquiet = true\n")
+    first = run_cli("filter", str(JOY), "--config", "s.toml", "-o", "a.mcap", cwd=tmp_path, check=True)
+    with (tmp_path / "a.mcap").open("rb") as f:
+        meta = [m.metadata for m in make_reader(f).iter_metadata() if "command_line" in m.metadata]
+    argv = json.loads(meta[0]["command_line"])
+    assert "--config" not in argv and "roll=/joy.axes[0]*0.5" in argv and "--end" in argv
+    argv[argv.index("--out") + 1] = "b.mcap"
+    again = run_cli(*argv[1:], cwd=tmp_path, check=True)
+    assert again.stdout == first.stdout

@@ -13,6 +13,9 @@ fill in what each ``--run`` (replay, tune's start) or sweep grid (``-f``) does
 not set itself -- ``[gains.NAME]`` for the runs of filter NAME, the numbers at
 the top of ``[gains]`` for every run (sweep: as ``--gains``). ``--gains`` on the
 command line replaces the file's ``[gains]`` as a whole.
+
+What an output records as its command line is the equivalent one without the
+file: the session's keys written out as flags.
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ import inspect
 from collections.abc import Callable
 from contextvars import ContextVar
 from dataclasses import dataclass, field
+from enum import Enum
 from pathlib import Path
 from typing import Annotated, Any, TypeVar
 
@@ -127,6 +131,47 @@ def _apply(use: _Use, kwargs: dict[str, Any]) -> None:
         kwargs[runs.name] = [spec_with_gains(s, session.gains_for(spec_filter_name(s))) for s in value]
 
 
+def _text(v: Any) -> str:
+    return str(v.value) if isinstance(v, Enum) else str(v)
+
+
+def _equivalent_argv(ctx: typer.Context, kwargs: dict[str, Any]) -> list[str]:
+    """The command's arguments with the session's keys written out as flags (and no --config): what an
+    output records as the command line, so that it reproduces the run without the file."""
+    positional: list[str] = []
+    flags: list[str] = []
+    for p in ctx.command.params:
+        if p.name is None or p.name == "config" or p.name not in kwargs:
+            continue
+        if _source(ctx, p.name) not in ("COMMANDLINE", "DEFAULT_MAP"):
+            continue
+        v = kwargs[p.name]
+        if getattr(p, "param_type_name", "") == "argument":
+            positional += [_text(x) for x in v] if isinstance(v, (list, tuple)) else [_text(v)]
+            continue
+        opt = next((o for o in p.opts if o.startswith("--")), p.opts[0])
+        if getattr(p, "is_flag", False):
+            if v:
+                flags.append(opt)
+            elif getattr(p, "secondary_opts", None):
+                flags.append(p.secondary_opts[0])
+        elif isinstance(v, (list, tuple)):
+            for x in v:
+                flags += [opt, _text(x)]
+        elif v is not None:
+            flags += [opt, _text(v)]
+    return [*positional, *flags]
+
+
+def _record_command_line(ctx: typer.Context, kwargs: dict[str, Any]) -> None:
+    from .app import State
+
+    argv = list(State.argv)
+    name = ctx.info_name
+    head = argv[: argv.index(name) + 1] if name in argv else [str(name)]
+    State.argv = [*head, *_equivalent_argv(ctx, kwargs)]
+
+
 def with_session(func: F) -> F:
     """Give a typer command ``--config SESSION.toml`` (put it under ``@app.command()``).
 
@@ -150,6 +195,7 @@ def with_session(func: F) -> F:
         _ACTIVE.set(None)
         if config is not None and use is not None:
             _apply(use, kwargs)
+            _record_command_line(use.ctx, kwargs)
         return func(*args, **kwargs)
 
     wrapper.__signature__ = sig.replace(parameters=params)  # type: ignore[attr-defined]
