@@ -319,3 +319,12 @@ def test_outputs_record_the_equivalent_command_line(tmp_path):
     argv[argv.index("--out") + 1] = "b.mcap"
     again = run_cli(*argv[1:], cwd=tmp_path, check=True)
     assert again.stdout == first.stdout
+
+
+def test_session_gains_set_tunes_start(tmp_path):
+    _write(tmp_path / "t.toml", "setpoint = ['setpoint']\nplant = 'helicopter'\nparams = ['kp']\nend = 2.0\n"
+                                "budget = 4\nparticles = 2\nquiet = true\n[gains.mcs]\nkd = 18\n")
+    proc = run_cli("tune", str(HELI), "--config", "t.toml", cwd=tmp_path, check=True)
+    assert "(the start, mcs:kd=18)" in proc.stdout
+    proc = run_cli("tune", str(HELI), "--config", "t.toml", "--run", "fd", cwd=tmp_path, check=True)
+    assert "(the start, fd)" in proc.stdout  # [gains.mcs] is not for fd
