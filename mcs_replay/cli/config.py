@@ -97,7 +97,8 @@ def _source(ctx: typer.Context, name: str) -> str:
     return getattr(src, "name", "")
 
 
-def _apply(use: _Use, kwargs: dict[str, Any]) -> None:
+def _apply(use: _Use, kwargs: dict[str, Any]) -> set[str]:
+    """Check the single-valued options and fill in the session's gains; return the parameters changed."""
     from ..exceptions import SpecError
     from ..session import spec_filter_name, spec_with_gains
 
@@ -109,33 +110,37 @@ def _apply(use: _Use, kwargs: dict[str, Any]) -> None:
     options = _long_options(ctx.command)
     plant, gains_opt = options.get("plant"), options.get("gains")
     if not session.has_gains or plant is None or kwargs.get(plant.name or "") is None:
-        return
+        return set()
     if gains_opt is not None and gains_opt.name is not None:
         if _source(ctx, gains_opt.name) == "COMMANDLINE":
-            return  # --gains replaces the file's [gains]
+            return set()  # --gains replaces the file's [gains]
+        changed = set()
         if session.gains:
             kwargs[gains_opt.name] = ",".join(f"{k}={v!r}" for k, v in session.gains.items())
+            changed.add(gains_opt.name)
         per_filter = session.filter_gains
         grids = options.get("filter")
         if grids is not None and grids.name and per_filter:
             kwargs[grids.name] = [spec_with_gains(s, per_filter.get(spec_filter_name(s), {}))
                                   for s in kwargs.get(grids.name) or []]
-        return
+            changed.add(grids.name)
+        return changed
     runs = options.get("run")
     if runs is None or not runs.name:
-        return
+        return set()
     value = kwargs.get(runs.name)
     if isinstance(value, str):
         kwargs[runs.name] = spec_with_gains(value, session.gains_for(spec_filter_name(value)))
     elif value:
         kwargs[runs.name] = [spec_with_gains(s, session.gains_for(spec_filter_name(s))) for s in value]
+    return {runs.name}
 
 
 def _text(v: Any) -> str:
     return str(v.value) if isinstance(v, Enum) else str(v)
 
 
-def _equivalent_argv(ctx: typer.Context, kwargs: dict[str, Any]) -> list[str]:
+def _equivalent_argv(ctx: typer.Context, kwargs: dict[str, Any], changed: set[str]) -> list[str]:
     """The command's arguments with the session's keys written out as flags (and no --config): what an
     output records as the command line, so that it reproduces the run without the file."""
     positional: list[str] = []
@@ -143,7 +148,7 @@ def _equivalent_argv(ctx: typer.Context, kwargs: dict[str, Any]) -> list[str]:
     for p in ctx.command.params:
         if p.name is None or p.name == "config" or p.name not in kwargs:
             continue
-        if _source(ctx, p.name) not in ("COMMANDLINE", "DEFAULT_MAP"):
+        if _source(ctx, p.name) not in ("COMMANDLINE", "DEFAULT_MAP") and p.name not in changed:
             continue
         v = kwargs[p.name]
         if getattr(p, "param_type_name", "") == "argument":
@@ -163,13 +168,13 @@ def _equivalent_argv(ctx: typer.Context, kwargs: dict[str, Any]) -> list[str]:
     return [*positional, *flags]
 
 
-def _record_command_line(ctx: typer.Context, kwargs: dict[str, Any]) -> None:
+def _record_command_line(ctx: typer.Context, kwargs: dict[str, Any], changed: set[str]) -> None:
     from .app import State
 
     argv = list(State.argv)
     name = ctx.info_name
     head = argv[: argv.index(name) + 1] if name in argv else [str(name)]
-    State.argv = [*head, *_equivalent_argv(ctx, kwargs)]
+    State.argv = [*head, *_equivalent_argv(ctx, kwargs, changed)]
 
 
 def with_session(func: F) -> F:
@@ -194,8 +199,8 @@ def with_session(func: F) -> F:
         use = _ACTIVE.get()
         _ACTIVE.set(None)
         if config is not None and use is not None:
-            _apply(use, kwargs)
-            _record_command_line(use.ctx, kwargs)
+            changed = _apply(use, kwargs)
+            _record_command_line(use.ctx, kwargs, changed)
         return func(*args, **kwargs)
 
     wrapper.__signature__ = sig.replace(parameters=params)  # type: ignore[attr-defined]
