@@ -363,12 +363,18 @@ def _write_mcap(job: ReplayJob, log: Any, plant: Any, runs: Sequence[Run], named
                 metadata={**meta, "kind": kind}))
     metrics = {"plant": plant.name, "mode": batch.mode.value,
                "rows": json.dumps(rows, default=float, allow_nan=True).replace("NaN", "null")}
+    source, records = [], []
+    if log.format is LogFormat.ULOG:  # the ULog's topics go in as JSON channels
+        from .io.ulog_mcap import ulog_source
+
+        source, records = ulog_source(job.log)
     with atomic_output(job.out) as tmp:
         write_augmented_mcap(
             tmp, result, input_path=job.log if log.format is LogFormat.MCAP else None,
             command_line=list(command_line), version=__version__,
             extra_metadata={"input": str(job.log), "input_format": log.format.value, "command": "replay"},
-            extra_channels=extra, extra_records=[("mcs_replay.metrics", metrics)])
+            extra_channels=extra, extra_records=[("mcs_replay.metrics", metrics), *records],
+            source_channels=source)
 
 
 def _check_outputs(job: ReplayJob) -> None:

@@ -241,7 +241,13 @@ def _write_out(job: FilterJob, log: LogSignals, result: PipelineResult,
         else:
             from .io.mcap_writer import write_augmented_mcap
 
+            source, records = [], []
+            if log.format is LogFormat.ULOG:  # the ULog's topics go in as JSON channels
+                from .io.ulog_mcap import ulog_source
+
+                source, records = ulog_source(job.log)
             write_augmented_mcap(
                 tmp, result, input_path=job.log if log.format is LogFormat.MCAP else None,
                 command_line=list(command_line), version=__version__,
-                extra_metadata={"input": str(job.log), "input_format": log.format.value})
+                extra_metadata={"input": str(job.log), "input_format": log.format.value},
+                extra_records=records, source_channels=source)

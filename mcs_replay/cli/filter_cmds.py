@@ -78,7 +78,8 @@ def _print_info(data: dict) -> None:
         out.print(table)
         return
     dur = data.get("duration_s")
-    out.print(f"{data['path']}: MCAP, {data.get('message_count', 0)} messages"
+    kind = {"ulog": "ULog"}.get(str(data.get("format")), "MCAP")
+    out.print(f"{data['path']}: {kind}, {data.get('message_count', 0)} messages"
               + (f", {dur:.3f} s" if dur is not None else ""), markup=False, highlight=False)
     table = Table()
     for head in ("topic", "encoding", "schema", "messages", "rate [Hz]"):

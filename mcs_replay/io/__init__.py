@@ -21,6 +21,7 @@ class LogFormat(StrEnum):
 
     CSV = "csv"
     MCAP = "mcap"
+    ULOG = "ulog"
 
 
 class TimeUnit(StrEnum):

@@ -34,12 +34,13 @@ during the pass (:func:`~mcs_replay.io.mcap_reader.paused_gc`).
 
 from __future__ import annotations
 
+import heapq
 import json
 import struct
 import sys
 import zlib
 from array import array
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
@@ -49,7 +50,7 @@ import numpy as np
 from ..exceptions import InputError, OutputError
 from ..pipeline import PipelineResult
 
-__all__ = ["FILTER_OUTPUT_SCHEMA_NAME", "ExtraChannel", "filter_output_schema", "new_topic",
+__all__ = ["FILTER_OUTPUT_SCHEMA_NAME", "ExtraChannel", "SourceChannel", "filter_output_schema", "new_topic",
            "write_augmented_mcap"]
 
 FILTER_OUTPUT_SCHEMA_NAME = "mcs_replay.FilterOutput"
@@ -318,6 +319,48 @@ class ExtraChannel:
     fields: tuple[str, ...]
     arrays: tuple[np.ndarray, ...]
     metadata: dict[str, str]
+
+
+@dataclass(frozen=True, eq=False)
+class SourceChannel:
+    """A channel of a non-MCAP input (e.g. one ULog topic) written into the output with its own messages.
+
+    Attributes
+    ----------
+    topic : str
+        The channel's topic.
+    schema_name : str
+        Its schema's name (channels with the same name and schema share one schema record).
+    schema : bytes
+        The JSON Schema of its messages.
+    metadata : dict
+        The channel's metadata.
+    messages : iterable of (int, bytes)
+        ``(log_time_ns, json_data)`` in non-decreasing log time; consumed once, while writing.
+        The sequence number is the message's place in this iterable.
+    """
+
+    topic: str
+    schema_name: str
+    schema: bytes
+    metadata: dict[str, str]
+    messages: Iterable[tuple[int, bytes]]
+
+
+def _source_records(channels: Sequence[tuple[int, SourceChannel]]) -> Iterator[tuple[int, int, bytes]]:
+    """Every source message as ``(log_time, channel_id, whole record)``, merged in log-time order."""
+    pack = _MSG_HEAD.pack
+
+    def one(cid: int, ch: SourceChannel) -> Iterator[tuple[int, int, bytes]]:
+        last = -1
+        for seq, (t, data) in enumerate(ch.messages):
+            if t < last:
+                raise OutputError(f"channel {ch.topic}: message {seq} has log time {t} ns, before the one "
+                                  f"before it ({last} ns)")
+            last = t
+            yield t, cid, pack(_OP_MESSAGE, 22 + len(data), cid, seq & 0xFFFFFFFF, t, t) + data
+
+    return heapq.merge(*(one(cid, ch) for cid, ch in channels), key=lambda m: m[0])
 
 
 @dataclass(frozen=True, eq=False)
@@ -620,7 +663,8 @@ def write_augmented_mcap(out_path: Path, result: PipelineResult, *, input_path: 
                          extra_metadata: Mapping[str, str] | None = None,
                          compression: str = "zstd", chunk_size: int = 1 << 20,
                          extra_channels: Sequence[ExtraChannel] = (),
-                         extra_records: Sequence[tuple[str, Mapping[str, str]]] = ()) -> int:
+                         extra_records: Sequence[tuple[str, Mapping[str, str]]] = (),
+                         source_channels: Sequence[SourceChannel] = ()) -> int:
     """Write ``out_path``: the input MCAP's records unchanged plus the pipeline's results as new channels.
 
     The input is streamed once (twice if its summary does not list every schema
@@ -649,7 +693,8 @@ def write_augmented_mcap(out_path: Path, result: PipelineResult, *, input_path: 
         The grid and, per signal, the held setpoint and every run's q, q̇, q̈
         (float64 arrays of shape (n_ticks,), all finite).
     input_path : Path or None
-        The input MCAP; None (e.g. for CSV input) writes only the new channels and the metadata.
+        The input MCAP; None (e.g. for CSV or ULog input) writes only ``source_channels``, the new
+        channels and the metadata.
     command_line : sequence of str
         The command line, stored in the ``mcs_replay`` metadata record.
     version : str
@@ -664,6 +709,9 @@ def write_augmented_mcap(out_path: Path, result: PipelineResult, *, input_path: 
         More per-tick channels (on the same ticks), after the filter channels; NaN is written as null.
     extra_records : sequence of (str, mapping)
         More metadata records, as (name, metadata).
+    source_channels : sequence of SourceChannel
+        Without ``input_path``: the input's own channels (e.g. a ULog's topics), written first
+        (schema and channel ids from 1) with their messages merged by log time with the ticks.
 
     Returns
     -------
@@ -681,11 +729,13 @@ def write_augmented_mcap(out_path: Path, result: PipelineResult, *, input_path: 
 
     out_path = Path(out_path)
     src = None if input_path is None else str(input_path)
+    if input_path is not None and source_channels:
+        raise ValueError("source_channels are for a non-MCAP input: give input_path=None")
     with paused_gc():
         ids = None if input_path is None else _input_ids(Path(input_path), src)
         try:
             return _write(out_path, result, input_path, src, ids, command_line, version, extra_metadata,
-                          compression, chunk_size, extra_channels, extra_records)
+                          compression, chunk_size, extra_channels, extra_records, source_channels)
         except _SummaryWrong:
             assert input_path is not None
             ids = _input_ids(Path(input_path), src, use_summary=False)
@@ -697,13 +747,20 @@ def _write(out_path: Path, result: PipelineResult, input_path: Path | None, src:
            ids: _InputIds | None, command_line: Sequence[str], version: str,
            extra_metadata: Mapping[str, str] | None, compression: str, chunk_size: int,
            extra_channels: Sequence[ExtraChannel] = (),
-           extra_records: Sequence[tuple[str, Mapping[str, str]]] = ()) -> int:
+           extra_records: Sequence[tuple[str, Mapping[str, str]]] = (),
+           source_channels: Sequence[SourceChannel] = ()) -> int:
     from mcap.records import Attachment, Channel, Metadata, Schema
 
     from .mcap_reader import MSG, iter_mcap
 
-    schema_id = 1 if ids is None else ids.max_schema + 1
-    first_channel = 1 if ids is None else ids.max_channel + 1
+    src_schemas: dict[tuple[str, bytes], int] = {}
+    for sc in source_channels:
+        src_schemas.setdefault((sc.schema_name, sc.schema), len(src_schemas) + 1)
+    src_channels = [(k + 1, sc) for k, sc in enumerate(source_channels)]
+    if len(src_channels) >= 0xFFFF or len(src_schemas) >= 0xFFFF:
+        raise OutputError("the input has too many channels: MCAP ids are 16-bit", source=str(out_path))
+    schema_id = 1 + len(src_schemas) if ids is None else ids.max_schema + 1
+    first_channel = 1 + len(src_channels) if ids is None else ids.max_channel + 1
     if schema_id > 0xFFFF:
         raise OutputError("the input uses every schema id: MCAP schema ids are 16-bit", source=str(out_path))
     logs = [str(x) for x in (input_path, (extra_metadata or {}).get("input")) if x is not None]
@@ -750,6 +807,12 @@ def _write(out_path: Path, result: PipelineResult, input_path: Path | None, src:
                                   data=filter_output_schema()))
             for name, (sid, data) in extra_schemas.items():
                 out.add_schema(Schema(id=sid, name=name, encoding="jsonschema", data=data))
+            for (name, data), sid in src_schemas.items():
+                out.add_schema(Schema(id=sid, name=name, encoding="jsonschema", data=data))
+            for cid, sc in src_channels:
+                out.add_channel(Channel(id=cid, topic=sc.topic, message_encoding="json",
+                                        schema_id=src_schemas[(sc.schema_name, sc.schema)],
+                                        metadata=dict(sc.metadata)))
             for c in new:
                 out.add_channel(Channel(id=c.id, topic=c.topic, message_encoding="json",
                                         schema_id=c.schema_id or schema_id, metadata=c.metadata))
@@ -792,6 +855,10 @@ def _write(out_path: Path, result: PipelineResult, input_path: Path | None, src:
                     out.schemas.setdefault(k, s)
                 for k, c in summary_channels.items():
                     out.channels.setdefault(k, c)
+            for lt, cid, rec in _source_records(src_channels):
+                if lt > ticks.next_t:
+                    ticks.before(lt)
+                add(cid, lt, rec)
             ticks.before(_NEVER + 1)  # the rest
             out.finish()
             return out.n_messages

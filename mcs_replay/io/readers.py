@@ -9,13 +9,15 @@ from ..exceptions import InputError
 from ..signals import SignalSpec
 from . import LogFormat, LogSignals, TimeUnit
 
-__all__ = ["MCAP_MAGIC", "detect_format", "log_info", "read_signals"]
+__all__ = ["MCAP_MAGIC", "ULOG_MAGIC", "detect_format", "log_info", "read_signals"]
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
+ULOG_MAGIC = b"ULog\x01\x12\x35"
+"""The first seven bytes of a PX4 ULog file (the eighth is the format version)."""
 
 
 def detect_format(path: Path) -> LogFormat:
-    """Tell a log's format from its first bytes (MCAP magic) or its suffix (``.csv``).
+    """Tell a log's format from its first bytes (MCAP or ULog magic) or its suffix (``.csv``).
 
     Parameters
     ----------
@@ -39,11 +41,20 @@ def detect_format(path: Path) -> LogFormat:
         raise InputError(f"cannot read: {e.strerror}", source=str(path)) from None
     if head.startswith(b"\x89MCAP"):
         return LogFormat.MCAP
+    if head.startswith(ULOG_MAGIC):
+        return LogFormat.ULOG
     if path.suffix.lower() == ".mcap":
         raise InputError("not an MCAP file (the magic bytes at offset 0 are wrong)", source=str(path))
+    if path.suffix.lower() == ".ulg":
+        if not head:
+            raise InputError("the file is empty (0 bytes)", source=str(path))
+        if len(head) < len(ULOG_MAGIC) and ULOG_MAGIC.startswith(head):
+            raise InputError(f"the file has only {len(head)} bytes: truncated inside the ULog header",
+                             source=str(path))
+        raise InputError("not a ULog file (the magic bytes at offset 0 are wrong)", source=str(path))
     if path.suffix.lower() in (".csv", ".txt"):
         return LogFormat.CSV
-    raise InputError("unknown log format (expected .mcap or .csv)", source=str(path))
+    raise InputError("unknown log format (expected .mcap, .ulg or .csv)", source=str(path))
 
 
 def read_signals(path: Path, specs: Sequence[SignalSpec], *, time_column: str | None = None,
@@ -55,7 +66,8 @@ def read_signals(path: Path, specs: Sequence[SignalSpec], *, time_column: str | 
     path : Path
         The log.
     specs : sequence of SignalSpec
-        The signals to read; selectors are column names (CSV) or message paths (MCAP).
+        The signals to read; selectors are column names (CSV), message paths (MCAP) or
+        ``TOPIC[:INSTANCE].FIELD`` (ULog).
     time_column : str, optional
         CSV only: the time column.
     time_unit : TimeUnit
@@ -66,6 +78,10 @@ def read_signals(path: Path, specs: Sequence[SignalSpec], *, time_column: str | 
         from .mcap_reader import read_mcap_signals
 
         return read_mcap_signals(Path(path), specs)
+    if fmt is LogFormat.ULOG:
+        from .ulog_reader import read_ulog_signals
+
+        return read_ulog_signals(Path(path), specs)
     from .csv_reader import read_csv_signals
 
     return read_csv_signals(Path(path), specs, time_column=time_column, time_unit=time_unit)
@@ -88,6 +104,10 @@ def log_info(path: Path, *, time_column: str | None = None, time_unit: TimeUnit 
         from .mcap_reader import mcap_info
 
         return mcap_info(Path(path))
+    if fmt is LogFormat.ULOG:
+        from .ulog_reader import ulog_info
+
+        return ulog_info(Path(path))
     from .csv_reader import csv_info
 
     return csv_info(Path(path), time_column=time_column, time_unit=time_unit)
