@@ -63,12 +63,16 @@ class _Array(dict):
     """An array node while the tree is built: index -> node."""
 
 
+class _Conflict(Exception):
+    """The flattened names do not nest (only in a damaged log's format definitions)."""
+
+
 def _tokens(name: str) -> list[str | int]:
     out: list[str | int] = []
     for part in name.split("."):
         m = _COMPONENT_RE.match(part)
-        if m is None:  # pragma: no cover - pyulog builds names from identifiers and indices
-            raise ValueError(f"unexpected pyulog field name {name!r}")
+        if m is None:
+            raise _Conflict(name)
         out.append(m.group(1))
         if m.group(2) is not None:
             out.append(int(m.group(2)))
@@ -76,23 +80,35 @@ def _tokens(name: str) -> list[str | int]:
 
 
 def _tree(field_data: Any) -> dict:
-    """Nest pyulog's flattened fields back into objects and arrays (padding left out)."""
-    root: dict = {}
-    for f in field_data:
-        tokens = _tokens(f.field_name)
-        if any(isinstance(t, str) and t.startswith("_padding") for t in tokens):
-            continue
-        node: Any = root
-        for k, (tok, nxt) in enumerate(zip(tokens, [*tokens[1:], None], strict=True)):
-            if k == len(tokens) - 1:
-                node[tok] = _Leaf(f.field_name, f.type_str)
-            else:
-                node = node.setdefault(tok, _Array() if isinstance(nxt, int) else {})
-    return _finish(root)
+    """Nest pyulog's flattened fields back into objects and arrays (padding left out).
+
+    Names that do not nest cleanly (a field both a number and an object, an array with holes:
+    only seen in damaged format definitions) leave that topic's fields flat, keyed by pyulog's names.
+    """
+    fields = [f for f in field_data if not any(p.startswith("_padding") for p in f.field_name.split("."))]
+    try:
+        root: dict = {}
+        for f in fields:
+            tokens = _tokens(f.field_name)
+            node: Any = root
+            for k, (tok, nxt) in enumerate(zip(tokens, [*tokens[1:], None], strict=True)):
+                if not isinstance(node, dict) or isinstance(node, _Array) != isinstance(tok, int):
+                    raise _Conflict(f.field_name)
+                if k == len(tokens) - 1:
+                    if tok in node:
+                        raise _Conflict(f.field_name)
+                    node[tok] = _Leaf(f.field_name, f.type_str)
+                else:
+                    node = node.setdefault(tok, _Array() if isinstance(nxt, int) else {})
+        return _finish(root)
+    except _Conflict:
+        return {f.field_name: _Leaf(f.field_name, f.type_str) for f in fields}
 
 
 def _finish(node: Any) -> Any:
     if isinstance(node, _Array):
+        if sorted(node) != list(range(len(node))):
+            raise _Conflict(f"indices {sorted(node)}")
         items = [_finish(node[i]) for i in sorted(node)]
         if items and all(isinstance(x, _Leaf) and x.type_str == "char" for x in items):
             return _Text(tuple(x.field for x in items))
@@ -142,7 +158,8 @@ def _texts(slot: _Leaf | _Text, data: dict, rows: np.ndarray) -> list[str]:
         return [json.dumps(bytes(r).split(b"\0", 1)[0].decode("utf-8", "replace")) for r in chars]
     a = data[slot.field][rows]
     if slot.type_str in _FLOATS:
-        v = a.astype(np.float64)
+        with np.errstate(invalid="ignore"):  # a signalling NaN in a damaged log
+            v = a.astype(np.float64)
         out = list(map(repr, v.tolist()))
         for k in np.flatnonzero(~np.isfinite(v)).tolist():
             out[k] = "null"

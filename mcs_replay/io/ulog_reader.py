@@ -201,6 +201,10 @@ def load_ulog(path: Path, topics: Sequence[str] | None = None) -> Any:
         said = " ".join(line.strip() for line in sink.getvalue().splitlines()[:1])
         raise InputError("the file is damaged: pyulog had to skip messages it could not parse"
                          + (f" ({said})" if said else ""), source=src)
+    for d in ulog.data_list:
+        if "timestamp" not in d.data or d.data["timestamp"].dtype != np.uint64:
+            raise InputError(f"topic {topic_label(d.name, d.multi_id)} has no uint64 timestamp field, which "
+                             "every ULog message format has (damaged format definition?)", source=src)
     return ulog
 
 
@@ -370,7 +374,8 @@ def read_ulog_signals(path: Path, specs: Sequence[SignalSpec]) -> LogSignals:
                              "(corrupt?)", source=src, where=f"selector {sel.text!r}")
         t_ns = t_us[keep].astype(np.int64) * 1000
         index = index[keep]
-        raw = np.column_stack([np.asarray(d.data[c], dtype=np.float64)[keep] for c in cols])
+        with np.errstate(invalid="ignore"):  # a signalling NaN (refused below) would warn
+            raw = np.column_stack([np.asarray(d.data[c], dtype=np.float64)[keep] for c in cols])
         if t_ns.size > 1 and (np.diff(t_ns) < 0).any():
             n_back = int((np.diff(t_ns) < 0).sum())
             order = np.argsort(t_ns, kind="mergesort")
