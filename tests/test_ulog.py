@@ -427,3 +427,49 @@ def test_sitl_takeoff_replays_through_the_attitude_loop(tmp_path):
     counts = {summary.channels[c].topic: n for c, n in summary.statistics.channel_message_counts.items()}
     u = ULog(str(path))
     assert counts["trajectory_setpoint"] == len(u.get_dataset("trajectory_setpoint").data["timestamp"])
+
+
+# --- the writer's source channels -----------------------------------------------------------
+
+
+def _result():
+    from mcs_replay.pipeline import run_pipeline
+    from mcs_replay.signals import Signal, SignalPair
+    from mcs_replay.spec import parse_filter_specs
+
+    t = np.arange(0, 1_000_000_000, 10_000_000, dtype=np.int64)
+    return run_pipeline([SignalPair(Signal("x", t, np.sin(t / 1e8)))], parse_filter_specs(["fd"]))
+
+
+def test_source_channels_are_merged_by_log_time_with_the_ticks(tmp_path):
+    from mcs_replay.io.mcap_writer import SourceChannel, write_augmented_mcap
+
+    a = SourceChannel("a", "A", b'{"type":"object"}', {"k": "v"},
+                      iter([(5_000_000, b'{"n":0}'), (5_000_000, b'{"n":1}'), (700_000_000, b'{"n":2}')]))
+    b = SourceChannel("b", "A", b'{"type":"object"}', {},
+                      iter([(0, b'{"n":0}'), (2_000_000_000, b'{"n":1}')]))
+    out = tmp_path / "o.mcap"
+    write_augmented_mcap(out, _result(), input_path=None, command_line=[], version="0",
+                         source_channels=[a, b])
+    summary, messages, _ = _mcap(out)
+    assert len(summary.schemas) == 2  # the two channels share one schema, plus the filter output's
+    ids = {c.topic: c.id for c in summary.channels.values()}
+    assert ids["a"] == 1 and ids["b"] == 2 and summary.channels[1].metadata == {"k": "v"}
+    times = [lt for _, lt, _ in messages]
+    assert times == sorted(times)
+    mine = [(t, m["n"]) for t, _, m in messages if t in ("a", "b")]
+    assert mine == [("b", 0), ("a", 0), ("a", 1), ("a", 2), ("b", 1)]
+    assert sum(t == "/mcs_replay/x/fd" for t, _, _ in messages) == 100
+
+
+def test_source_channels_out_of_order_or_with_an_mcap_input_are_refused(tmp_path):
+    from mcs_replay.exceptions import OutputError
+    from mcs_replay.io.mcap_writer import SourceChannel, write_augmented_mcap
+
+    bad = SourceChannel("a", "A", b"{}", {}, iter([(10, b"{}"), (5, b"{}")]))
+    with pytest.raises(OutputError, match="message 1 has log time 5 ns, before"):
+        write_augmented_mcap(tmp_path / "o.mcap", _result(), input_path=None, command_line=[], version="0",
+                             source_channels=[bad])
+    with pytest.raises(ValueError, match="non-MCAP input"):
+        write_augmented_mcap(tmp_path / "o.mcap", _result(), input_path=SAMPLES / "joystick_session.mcap",
+                             command_line=[], version="0", source_channels=[bad])

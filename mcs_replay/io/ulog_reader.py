@@ -150,15 +150,14 @@ def _check_structure(path: Path, src: str) -> None:
     if size < _HEADER_SIZE:
         raise InputError(f"the file has only {size} bytes: truncated inside the 16-byte ULog header",
                          source=src)
-    unpack = struct.Struct("<H").unpack_from
-    pos = _HEADER_SIZE
-    start = pos
-    while pos + 3 <= size:
+    pos = start = _HEADER_SIZE
+    last = size - 3
+    while pos <= last:  # each message: uint16 size (little-endian), uint8 type, then size bytes
         start = pos
-        pos += 3 + unpack(data, pos)[0]
+        pos += 3 + data[pos] + (data[pos + 1] << 8)
     if pos != size:
-        raise InputError(f"the file ends at byte {size} inside the message that starts at byte {start} "
-                         "(truncated)", source=src)
+        raise InputError(f"the file ends at byte {size} inside the message that starts at byte "
+                         f"{pos if pos < size else start} (truncated)", source=src)
 
 
 def load_ulog(path: Path, topics: Sequence[str] | None = None) -> Any:
