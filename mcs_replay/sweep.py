@@ -12,7 +12,11 @@ setpoints are sampled causally on the tick grid; then
   batch, and each run is scored with :func:`mcs_replay.metrics.closed_loop_metrics`
   exactly as ``replay`` scores it.
 
-Logs run in parallel over ``jobs`` worker processes. The result has one row
+Logs run in parallel over ``jobs`` worker processes, or on a Dask cluster
+(``cluster``: the settings of a log are then also split across the workers,
+and the client ships each log's selected signals, so the workers need not see
+the files); :mod:`mcs_replay.executor` is the one place that knows how. Either
+way the results are those of a run in this process. The result has one row
 per log × setting × axis, the mean, median and worst over the logs per setting
 and axis, and the best setting per metric.
 
@@ -26,6 +30,7 @@ setting with an infinite or NaN mean is never the best.
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import os
@@ -155,6 +160,8 @@ class SweepJob:
         ``--metric``: the ranking metric; None: :data:`DEFAULT_METRIC`.
     jobs : int or None
         Worker processes; None: one per CPU, at most one per log; 1: in this process.
+    cluster : str or None
+        A Dask scheduler's address (``tcp://HOST:PORT``): run on its workers instead (``jobs`` is ignored).
     table, summary, rrd : Path or None
         The per-log table (.csv or .parquet), the per-setting aggregates (same) and the Rerun recording.
     overlays : int
@@ -180,6 +187,7 @@ class SweepJob:
     time_unit: TimeUnit = TimeUnit.S
     metric: str | None = None
     jobs: int | None = 1
+    cluster: str | None = None
     table: Path | None = None
     summary: Path | None = None
     rrd: Path | None = None
@@ -239,7 +247,7 @@ class SweepReport:
 
 @dataclass(frozen=True)
 class _Task:
-    """What a worker needs for one log (everything picklable: the plant travels by name)."""
+    """What a worker needs for one log and some of its settings (all picklable: the plant travels by name)."""
 
     index: int
     log: Path
@@ -266,12 +274,18 @@ def _plant_axes(plant: Any, setpoint_mode: str) -> tuple[str, ...]:
     return plant.resolve_mode(setpoint_mode)[1]
 
 
-def _sample(job: SweepJob, log: Path, plant: Any) -> _Sampled:
-    from .grid import RateChoice, infer_rate, make_grid, sample_hold
+def _read(job: SweepJob, log: Path) -> Any:
     from .io.readers import read_signals
 
-    specs = [*job.setpoints, *job.measured]
-    data = read_signals(log, specs, time_column=job.time_column, time_unit=job.time_unit)
+    return read_signals(log, [*job.setpoints, *job.measured], time_column=job.time_column,
+                        time_unit=job.time_unit)
+
+
+def _sample(job: SweepJob, log: Path, plant: Any, data: Any = None) -> _Sampled:
+    from .grid import RateChoice, infer_rate, make_grid, sample_hold
+
+    if data is None:
+        data = _read(job, log)
     n_sp = len(job.setpoints)
     pairs = pair_signals(data.signals[:n_sp], data.signals[n_sp:])
     if plant is not None:
@@ -377,13 +391,15 @@ def _gains_text(given: dict[str, float], filter_name: str) -> str:
     return ", ".join(f"{k}={v:g}" for k, v in given.items()) + " + paper's"
 
 
-def sweep_log(task: _Task) -> tuple[list[dict[str, Any]], dict[str, Any], list[str]]:
-    """Evaluate every setting on one log (runs in a worker process; top level so that it pickles).
+def sweep_log(task: _Task, signals: Any = None) -> tuple[list[dict[str, Any]], dict[str, Any], list[str]]:
+    """Evaluate settings on one log (runs in a worker; top level so that it pickles).
 
     Parameters
     ----------
     task : _Task
         The log, the job, the settings and the gains.
+    signals : LogSignals, optional
+        The log's selected signals (read by the client); None: read them from ``task.log`` here.
 
     Returns
     -------
@@ -400,7 +416,7 @@ def sweep_log(task: _Task) -> tuple[list[dict[str, Any]], dict[str, Any], list[s
         warnings.simplefilter("always", McsReplayWarning)
         job = task.job
         plant = get_plant(job.plant) if job.plant else None
-        sampled = _sample(job, task.log, plant)
+        sampled = _sample(job, task.log, plant, signals)
         h0 = sampled.grid.h0
         if not task.checked:
             check_settings(task.settings, h0, [parse_grid_spec(t) if plant is None else
@@ -595,38 +611,40 @@ def _workers(job: SweepJob) -> int:
     return min(int(job.jobs), len(job.logs))
 
 
-def _pool(workers: int) -> Any:
-    import multiprocessing
-    import sys
-    from concurrent.futures import ProcessPoolExecutor
-
-    # Linux: fork -- the workers start with this process's modules (and compiled kernels) already loaded, and
-    # do not re-run the main module (``python -m mcs_replay`` has no ``__main__`` guard). Elsewhere: spawn.
-    method = "fork" if sys.platform.startswith("linux") else "spawn"
-    return ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context(method))
+_MIN_CHUNK = 16
+"""On a cluster, a log's settings are split in pieces of at least this many (each piece is one batch)."""
 
 
-def _evaluate(tasks: Sequence[_Task], workers: int, on_done: Callable[[int], None]) -> list[Any]:
-    results: list[Any] = [None] * len(tasks)
-    if workers <= 1:
-        for t in tasks:
-            results[t.index] = sweep_log(t)
-            on_done(t.index)
-        return results
-    from concurrent.futures import FIRST_EXCEPTION, wait
+def _tasks(job: SweepJob, settings: tuple[Setting, ...], gains: dict[str, float], params: Any, checked: bool,
+           executor: Any, progress: Progress) -> list[tuple[_Task, Any]]:
+    """The pieces of work: one per log locally; on a cluster with the log's signals, its settings split."""
+    from .executor import DaskExecutor
 
-    pool = _pool(workers)
-    try:
-        futures = {pool.submit(sweep_log, t): t.index for t in tasks}
-        pending = set(futures)
-        while pending:
-            done, pending = wait(pending, return_when=FIRST_EXCEPTION)
-            for f in done:
-                results[futures[f]] = f.result()  # re-raises a worker's error here
-                on_done(futures[f])
-    finally:
-        pool.shutdown(wait=True, cancel_futures=True)
-    return results
+    if not isinstance(executor, DaskExecutor):
+        return [(_Task(i, Path(p), job, settings, gains, params, checked), None)
+                for i, p in enumerate(job.logs)]
+    pieces = max(1, min(math.ceil(2 * executor.workers / len(job.logs)), len(settings) // _MIN_CHUNK))
+    bounds = np.linspace(0, len(settings), pieces + 1).round().astype(int)
+    tasks = []
+    for i, p in enumerate(job.logs):
+        progress.stage(f"reading {p}")
+        data = executor.share(_read(job, Path(p)))
+        tasks += [(_Task(i, Path(p), job, settings[a:b], gains, params, checked), data)
+                  for a, b in itertools.pairwise(bounds) if b > a]
+    return tasks
+
+
+def _evaluate(tasks: Sequence[tuple[_Task, Any]], executor: Any, n_logs: int,
+              on_done: Callable[[int], None]) -> list[Any]:
+    """Every task's result, merged per log in the logs' order (rows in setting order, notes in task order)."""
+    results = executor.map(sweep_log, tasks, lambda i: on_done(len(tasks[i][0].settings)))
+    merged: list[Any] = [None] * n_logs
+    for (t, _), (rows, info, notes) in zip(tasks, results, strict=True):
+        if merged[t.index] is None:
+            merged[t.index] = ([], info, [])
+        merged[t.index][0].extend(rows)
+        merged[t.index][2].extend(n for n in notes if n not in merged[t.index][2])
+    return merged
 
 
 def _emit(notes: Sequence[str], seen: set[str]) -> None:
@@ -707,17 +725,21 @@ def run_sweep_job(job: SweepJob, progress: Progress | None = None) -> SweepRepor
                                 where=f"run {g.text!r}")
         for run in _runs(plant, settings, gains):
             plant.gains(run)  # an unknown gain or a bad value fails here, naming the run
-    progress.info(f"{len(settings)} setting{'s' if len(settings) > 1 else ''} × {len(job.logs)} "
-                  f"log{'s' if len(job.logs) > 1 else ''}"
-                  + (f", {plant.name} closed loop" if plant is not None else ", open loop")
-                  + (f", {workers} worker processes" if workers > 1 else ""))
-    progress.stage("evaluating")
-    start = getattr(progress, "start", None)
-    advance = getattr(progress, "advance", None)
-    if start is not None:
-        start(len(settings) * len(job.logs))
-    tasks = [_Task(i, Path(p), job, settings, gains, params, checked) for i, p in enumerate(job.logs)]
-    results = _evaluate(tasks, workers, lambda _i: advance(len(settings)) if advance is not None else None)
+    from .executor import make_executor
+
+    with make_executor(workers, job.cluster) as executor:
+        progress.info(f"{len(settings)} setting{'s' if len(settings) > 1 else ''} × {len(job.logs)} "
+                      f"log{'s' if len(job.logs) > 1 else ''}"
+                      + (f", {plant.name} closed loop" if plant is not None else ", open loop")
+                      + (f", {executor.description}" if executor.workers > 1 or job.cluster else ""))
+        tasks = _tasks(job, settings, gains, params, checked, executor, progress)
+        progress.stage("evaluating")
+        start = getattr(progress, "start", None)
+        advance = getattr(progress, "advance", None)
+        if start is not None:
+            start(len(settings) * len(job.logs))
+        results = _evaluate(tasks, executor, len(job.logs),
+                            lambda n: advance(n) if advance is not None else None)
     seen: set[str] = set()
     rows: list[dict[str, Any]] = []
     logs = []

@@ -8,6 +8,12 @@ log** (one :meth:`PlantDef.simulate` call: the runs of a batch differ in their
 gains and their generator's parameters) and scored with
 :func:`mcs_replay.metrics.closed_loop_metrics`.
 
+**On a cluster** (``cluster``, :mod:`mcs_replay.executor`): the logs' sampled
+setpoints are sent to every worker once, and each population is split into one
+batch per worker (each batch still one simulation per log). A run's result does
+not depend on the other runs of its batch, so the swarm sees the same values
+and finds the same setting as in this process.
+
 **Objective**: the metric summed over the logs and, within a log, over the
 setpoint axes (one log with one axis: the metric itself). Lower is better.
 
@@ -61,6 +67,7 @@ __all__ = [
     "parse_bounds",
     "parse_param_names",
     "run_tune_job",
+    "simulate_specs",
 ]
 
 PENALTY = 1000.0
@@ -297,6 +304,8 @@ class TuneJob:
         CSV only.
     json_out : Path or None
         Where to write the result and its history as JSON.
+    cluster : str or None
+        A Dask scheduler's address (``tcp://HOST:PORT``): split each population across its workers.
     """
 
     logs: list[Path]
@@ -320,6 +329,7 @@ class TuneJob:
     time_column: str | None = None
     time_unit: TimeUnit = TimeUnit.S
     json_out: Path | None = None
+    cluster: str | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -435,6 +445,73 @@ def _read_log(path: Path, job: TuneJob, plant: Any, axes: tuple[str, ...], setpo
     return _LogData(str(path), setpoints, measured, (grid.t_ns - grid.t_ns[0]) / 1e9, grid.h0, grid.t_ns)
 
 
+@dataclass(frozen=True, eq=False)
+class _Evaluation:
+    """What a worker needs to score runs (picklable: the plant travels by name)."""
+
+    plant: str
+    logs: tuple[_LogData, ...]
+    metric: str
+    params: Any
+    mode: CompareMode
+    setpoint_mode: str
+    noise: Noise
+
+
+def _simulate(ev: _Evaluation, plant: Any, runs: Sequence[Run]) -> tuple[np.ndarray, np.ndarray]:
+    """Each run's metric per log and axis, and the fraction of ticks it lasted (``TuneProblem.simulate``)."""
+    from .metrics import closed_loop_metrics
+
+    n_components = sum(len(ld.setpoints) for ld in ev.logs)
+    values = np.full((len(runs), n_components), np.nan)
+    lasted = np.ones((len(runs), n_components))
+    c = 0
+    for ld in ev.logs:
+        try:
+            batch = plant.simulate(ld.setpoints, ld.h0, runs, mode=ev.mode, setpoint_mode=ev.setpoint_mode,
+                                   params=ev.params, noise=ev.noise, t_ns=ld.t_ns)
+        except InputError as e:
+            raise e.at(source=ld.name) from None
+        n = ld.t_s.size
+        for b in range(len(runs)):
+            sig = batch.run(b)
+            k = int(batch.diverged_at[b])
+            for j, (axis, x) in enumerate(ld.setpoints.items()):
+                if k >= 0:
+                    lasted[b, c + j] = k / n
+                    continue
+                m = closed_loop_metrics(ld.t_s, x, sig[plant.response(axis)],
+                                        command=sig.get(plant.command(axis)),
+                                        command_limits=plant.command_limits,
+                                        saturated=sig.get("saturated"))
+                values[b, c + j] = m[ev.metric]
+        c += len(ld.setpoints)
+    return values, lasted
+
+
+def simulate_specs(ev: _Evaluation, specs: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
+    """Score ``--run`` specs as one batch per log (a piece of a population, run by a worker).
+
+    Parameters
+    ----------
+    ev : _Evaluation
+        The plant's name, the logs and how to score.
+    specs : sequence of str
+        The candidates (already checked by the client).
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        ``(values, lasted)``, each shape (len(specs), C) (:meth:`TuneProblem.simulate`).
+    """
+    from .replay import build_runs
+    from .sim.plants import get_plant
+
+    plant = get_plant(ev.plant)
+    runs = [build_runs(plant, [spec])[0] for spec in specs]
+    return _simulate(ev, plant, runs)
+
+
 class TuneProblem:
     """The objective of a tune: candidate settings in, one batched simulation per log, metric sums out.
 
@@ -486,6 +563,21 @@ class TuneProblem:
         self.kept_filter_params = self._kept_params()
         self.scale: np.ndarray | None = None
         self.n_components = sum(len(ld.setpoints) for ld in self.logs)
+        self.evaluation = _Evaluation(plant.name, tuple(self.logs), metric, params, mode, setpoint_mode,
+                                      noise)
+        self.executor: Any = None  # an Executor: evaluate() splits each population across its workers
+        self._shared: Any = None
+
+    def use(self, executor: Any) -> None:
+        """Evaluate the populations on ``executor`` (more than one worker: one batch per worker).
+
+        Parameters
+        ----------
+        executor : Executor
+            From :func:`mcs_replay.executor.make_executor`.
+        """
+        self.executor = executor
+        self._shared = executor.share(self.evaluation) if executor.workers > 1 else None
 
     # -- candidates ------------------------------------------------------------------------------
 
@@ -608,33 +700,7 @@ class TuneProblem:
             order: the metric (NaN where the run diverged or the metric is not
             finite) and the fraction of the ticks the run lasted (1: it did not diverge).
         """
-        from .metrics import closed_loop_metrics
-
-        values = np.full((len(runs), self.n_components), np.nan)
-        lasted = np.ones((len(runs), self.n_components))
-        c = 0
-        for ld in self.logs:
-            try:
-                batch = self.plant.simulate(ld.setpoints, ld.h0, runs, mode=self.mode,
-                                            setpoint_mode=self.setpoint_mode, params=self.params,
-                                            noise=self.noise, t_ns=ld.t_ns)
-            except InputError as e:
-                raise e.at(source=ld.name) from None
-            n = ld.t_s.size
-            for b in range(len(runs)):
-                sig = batch.run(b)
-                k = int(batch.diverged_at[b])
-                for j, (axis, x) in enumerate(ld.setpoints.items()):
-                    if k >= 0:
-                        lasted[b, c + j] = k / n
-                        continue
-                    m = closed_loop_metrics(ld.t_s, x, sig[self.plant.response(axis)],
-                                            command=sig.get(self.plant.command(axis)),
-                                            command_limits=self.plant.command_limits,
-                                            saturated=sig.get("saturated"))
-                    values[b, c + j] = m[self.metric]
-            c += len(ld.setpoints)
-        return values, lasted
+        return _simulate(self.evaluation, self.plant, runs)
 
     def penalized(self, values: np.ndarray, lasted: np.ndarray) -> np.ndarray:
         """Replace the non-finite entries by the penalty (module docstring).
@@ -657,7 +723,7 @@ class TuneProblem:
         return np.where(bad, pen, values).sum(axis=1)
 
     def evaluate(self, X: np.ndarray) -> tuple[np.ndarray, list[dict[str, float]], list[str]]:
-        """The objective of each candidate: the population simulated as one batch per log.
+        """The objective of each candidate: the population simulated as one batch per log (and worker).
 
         Parameters
         ----------
@@ -669,20 +735,27 @@ class TuneProblem:
         tuple
             (objective, shape (P,); each candidate's rounded values; each candidate's spec).
         """
-        specs, vals, runs, ok = [], [], [], []
+        specs, vals, runs, good_specs, ok = [], [], [], [], []
         for x in X:
             values, spec = self.candidate(np.asarray(x, dtype=np.float64))
             vals.append(values)
             specs.append(spec)
             try:
                 runs.append(self._run(spec))
+                good_specs.append(spec)
                 ok.append(True)
             except McsReplayError:
                 ok.append(False)
         f = np.full(len(specs), 0.0)
-        if runs:
-            good = self.penalized(*self.simulate(runs))
-            f[np.asarray(ok)] = good
+        if runs and self._shared is not None:
+            pieces = np.array_split(np.arange(len(good_specs)), min(self.executor.workers, len(good_specs)))
+            parts = self.executor.map(simulate_specs, [(self._shared, [good_specs[i] for i in p])
+                                                       for p in pieces if p.size])
+            values = np.concatenate([v for v, _ in parts])
+            lasted = np.concatenate([la for _, la in parts])
+            f[np.asarray(ok)] = self.penalized(values, lasted)
+        elif runs:
+            f[np.asarray(ok)] = self.penalized(*self.simulate(runs))
         scale = self.scale if self.scale is not None else np.ones(self.n_components)
         f[~np.asarray(ok)] = 2.0 * PENALTY * float(scale.sum())
         return f, vals, specs
@@ -759,97 +832,104 @@ def run_tune_job(job: TuneJob, *, progress: Progress | None = None) -> TuneRepor
         if n not in names:
             raise SpecError(f"bounds for {n!r}, which --params does not tune ({', '.join(names)})",
                             where="--bounds")
-    params = load_plant_params(plant, job.plant_params)
-    rate = float(job.rate_hz) if job.rate_hz is not None else plant.rate_hz
-    logs = []
-    for path in job.logs:
-        progress.stage(f"reading {path}")
-        logs.append(_read_log(Path(path), job, plant, axes, setpoint_mode, rate))
-    problem = TuneProblem(plant, logs, base, base_spec, names, job.metric, params, job.mode, setpoint_mode,
-                          job.noise)
-    start = {n: problem.start_value(n) for n in names}
-    bounds = {}
-    for n in names:
-        lo, hi = job.bounds.get(n) or default_bounds(n, start[n])
-        for v in (lo, hi):
-            try:
-                problem.check(n, v)
-            except McsReplayError as e:
-                raise SpecError(f"{n}={v:g} is rejected: {e.message}", where="--bounds") from None
-        bounds[n] = (float(lo), float(hi))
-    xl = np.array([bounds[n][0] for n in names])
-    xu = np.array([bounds[n][1] for n in names])
-    x_start = np.array([start[n] if math.isfinite(start[n]) else 0.5 * (bounds[n][0] + bounds[n][1])
-                        for n in names])
+    from .executor import make_executor
 
-    # the start, exactly as replay --run takes it
-    progress.stage(f"simulating the start ({job.run})")
-    start_raw, start_lasted = problem.simulate([base])
-    if job.metric in _STEP_METRICS:
+    with make_executor(1, job.cluster) as executor:
+        params = load_plant_params(plant, job.plant_params)
+        rate = float(job.rate_hz) if job.rate_hz is not None else plant.rate_hz
+        logs = []
+        for path in job.logs:
+            progress.stage(f"reading {path}")
+            logs.append(_read_log(Path(path), job, plant, axes, setpoint_mode, rate))
+        problem = TuneProblem(plant, logs, base, base_spec, names, job.metric, params, job.mode,
+                              setpoint_mode, job.noise)
+        problem.use(executor)
+        if job.cluster is not None:
+            progress.info(f"evaluating on {executor.description}")
+        start = {n: problem.start_value(n) for n in names}
+        bounds = {}
+        for n in names:
+            lo, hi = job.bounds.get(n) or default_bounds(n, start[n])
+            for v in (lo, hi):
+                try:
+                    problem.check(n, v)
+                except McsReplayError as e:
+                    raise SpecError(f"{n}={v:g} is rejected: {e.message}", where="--bounds") from None
+            bounds[n] = (float(lo), float(hi))
+        xl = np.array([bounds[n][0] for n in names])
+        xu = np.array([bounds[n][1] for n in names])
+        x_start = np.array([start[n] if math.isfinite(start[n]) else 0.5 * (bounds[n][0] + bounds[n][1])
+                            for n in names])
+
+        # the start, exactly as replay --run takes it
+        progress.stage(f"simulating the start ({job.run})")
+        start_raw, start_lasted = problem.simulate([base])
+        if job.metric in _STEP_METRICS:
+            for ld in logs:
+                from .metrics import step_metrics
+
+                for axis, x in ld.setpoints.items():
+                    if not step_metrics(ld.t_s, x, x):
+                        raise SpecError(f"{job.metric} needs steps, and the setpoint {axis} of {ld.name} has "
+                                        "none; use an integral metric such as istae", where="--metric")
+        comp = start_raw[0]
+        problem.scale = np.where(np.isfinite(comp) & (comp > 0), comp, 1.0)
+        start_value = float(problem.penalized(start_raw, start_lasted)[0])
+        start_spec = base_spec.text
+        recorded = _recorded_value(logs, job.metric, plant)
+
+        lo_hi_problem = Problem(n_var=len(names), n_obj=1, xl=xl, xu=xu)
+        rng = np.random.default_rng(job.seed)
+        X0 = LHS().do(lo_hi_problem, particles, random_state=rng).get("X")
+        X0[0] = np.clip(x_start, xl, xu)
+        if np.any(x_start < xl) or np.any(x_start > xu):
+            progress.info("the start lies outside the bounds; the swarm starts from it clipped")
+        algorithm = PSO(pop_size=particles, sampling=X0)
+        algorithm.setup(lo_hi_problem, termination=("n_gen", iterations), seed=int(job.seed), verbose=False)
+
+        best_value, best_vals, best_spec = start_value, dict(start), start_spec
+        best_comp = comp.copy()
+        evaluations = 1
+        history: list[dict[str, Any]] = []
+        it = 0
+        while algorithm.has_next():
+            it += 1
+            progress.stage(f"iteration {it}/{iterations}: best {best_value:.6g}")
+            # pymoo's adaptation, tiny swarms
+            with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+                pop = algorithm.ask()
+            X = pop.get("X")
+            f, vals, specs = problem.evaluate(X)
+            evaluations += len(f)
+            Evaluator().eval(StaticProblem(lo_hi_problem, F=f[:, None]), pop)
+            with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+                algorithm.tell(infills=pop)
+            i = int(np.argmin(f))
+            if f[i] < best_value:
+                best_value, best_vals, best_spec = float(f[i]), vals[i], specs[i]
+                best_comp = None
+            history.append({"iteration": it, "evaluations": evaluations, "iteration_best": float(f[i]),
+                            "best": best_value, "params": dict(best_vals), "spec": best_spec})
+        if best_comp is None:
+            (best_run,) = build_runs(plant, [best_spec])
+            best_comp = problem.simulate([best_run])[0][0]
+        per_log = []
+        c = 0
         for ld in logs:
-            from .metrics import step_metrics
-
-            for axis, x in ld.setpoints.items():
-                if not step_metrics(ld.t_s, x, x):
-                    raise SpecError(f"{job.metric} needs steps, and the setpoint {axis} of {ld.name} has "
-                                    "none; use an integral metric such as istae", where="--metric")
-    comp = start_raw[0]
-    problem.scale = np.where(np.isfinite(comp) & (comp > 0), comp, 1.0)
-    start_value = float(problem.penalized(start_raw, start_lasted)[0])
-    start_spec = base_spec.text
-    recorded = _recorded_value(logs, job.metric, plant)
-
-    lo_hi_problem = Problem(n_var=len(names), n_obj=1, xl=xl, xu=xu)
-    rng = np.random.default_rng(job.seed)
-    X0 = LHS().do(lo_hi_problem, particles, random_state=rng).get("X")
-    X0[0] = np.clip(x_start, xl, xu)
-    if np.any(x_start < xl) or np.any(x_start > xu):
-        progress.info("the start lies outside the bounds; the swarm starts from it clipped")
-    algorithm = PSO(pop_size=particles, sampling=X0)
-    algorithm.setup(lo_hi_problem, termination=("n_gen", iterations), seed=int(job.seed), verbose=False)
-
-    best_value, best_vals, best_spec = start_value, dict(start), start_spec
-    best_comp = comp.copy()
-    evaluations = 1
-    history: list[dict[str, Any]] = []
-    it = 0
-    while algorithm.has_next():
-        it += 1
-        progress.stage(f"iteration {it}/{iterations}: best {best_value:.6g}")
-        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):  # pymoo's adaptation, tiny swarms
-            pop = algorithm.ask()
-        X = pop.get("X")
-        f, vals, specs = problem.evaluate(X)
-        evaluations += len(f)
-        Evaluator().eval(StaticProblem(lo_hi_problem, F=f[:, None]), pop)
-        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-            algorithm.tell(infills=pop)
-        i = int(np.argmin(f))
-        if f[i] < best_value:
-            best_value, best_vals, best_spec = float(f[i]), vals[i], specs[i]
-            best_comp = None
-        history.append({"iteration": it, "evaluations": evaluations, "iteration_best": float(f[i]),
-                        "best": best_value, "params": dict(best_vals), "spec": best_spec})
-    if best_comp is None:
-        (best_run,) = build_runs(plant, [best_spec])
-        best_comp = problem.simulate([best_run])[0][0]
-    per_log = []
-    c = 0
-    for ld in logs:
-        for axis in ld.setpoints:
-            per_log.append({"log": ld.name, "axis": axis, "start": float(comp[c]),
-                            "best": float(best_comp[c])})
-            c += 1
-    progress.info(f"{evaluations} evaluations ({iterations} iterations x {particles} particles, "
-                  "and the start)")
-    report = TuneReport(names=tuple(names), bounds=bounds, start=start, start_value=start_value,
-                        start_spec=start_spec, best=best_vals, best_value=best_value, best_spec=best_spec,
-                        per_log=per_log, recorded_value=recorded, history=history, evaluations=evaluations,
-                        iterations=iterations, metric=job.metric)
-    if job.json_out is not None:
-        _write_json(job.json_out, report, job)
-        progress.info(f"wrote {job.json_out}")
-    return report
+            for axis in ld.setpoints:
+                per_log.append({"log": ld.name, "axis": axis, "start": float(comp[c]),
+                                "best": float(best_comp[c])})
+                c += 1
+        progress.info(f"{evaluations} evaluations ({iterations} iterations x {particles} particles, "
+                      "and the start)")
+        report = TuneReport(names=tuple(names), bounds=bounds, start=start, start_value=start_value,
+                            start_spec=start_spec, best=best_vals, best_value=best_value, best_spec=best_spec,
+                            per_log=per_log, recorded_value=recorded, history=history,
+                            evaluations=evaluations, iterations=iterations, metric=job.metric)
+        if job.json_out is not None:
+            _write_json(job.json_out, report, job)
+            progress.info(f"wrote {job.json_out}")
+        return report
 
 
 def _recorded_value(logs: Sequence[_LogData], metric: str, plant: Any) -> float | None:

@@ -56,6 +56,9 @@ def sweep(
     jobs: Annotated[int | None, typer.Option(
         "--jobs", "-j", help="Worker processes over the logs (default: one per CPU, at most one per log).")
     ] = None,
+    cluster: Annotated[str | None, typer.Option(
+        "--cluster", metavar="tcp://HOST:PORT", help="Run on the workers of this Dask scheduler instead of "
+        "local processes (pip install 'mcs-replay[cluster]'); the logs' signals are sent to them.")] = None,
     table: Annotated[Path | None, typer.Option(
         "--table", help="Write one row per log × setting × axis: OUT.csv or OUT.parquet.")] = None,
     summary: Annotated[Path | None, typer.Option(
@@ -90,7 +93,7 @@ def sweep(
         measured=[parse_signal_spec(m) for m in measured or []], grids=list(grids), plant=plant,
         setpoint_mode=setpoint_mode, gains=gains, compare=mode, noise=parse_noise(noise, seed),
         plant_params=plant_params, rate_hz=rate, start_s=start, end_s=end, time_column=time_column,
-        time_unit=time_unit, metric=metric, jobs=jobs, table=table, summary=summary, rrd=rrd)
+        time_unit=time_unit, metric=metric, jobs=jobs, cluster=cluster, table=table, summary=summary, rrd=rrd)
     bar = ProgressBar(quiet, unit="log × setting")
     try:
         report = run_sweep_job(job, bar)

@@ -56,6 +56,9 @@ def tune(
     end: Annotated[float | None, typer.Option("--end", metavar="S", help="Window end, s.")] = None,
     json_out: Annotated[Path | None, typer.Option(
         "--json", help="Write the result and the history (best per iteration) as JSON.")] = None,
+    cluster: Annotated[str | None, typer.Option(
+        "--cluster", metavar="tcp://HOST:PORT", help="Split each population across the workers of this Dask "
+        "scheduler (pip install 'mcs-replay[cluster]'); the logs' setpoints are sent to them.")] = None,
     time_column: TimeColumnOpt = None,
     time_unit: TimeUnitOpt = TimeUnit.S,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress on stderr.")] = False,
@@ -84,7 +87,7 @@ def tune(
         params=parse_param_names(params), run=run, bounds=parse_bounds(bounds), metric=metric, budget=budget,
         particles=particles, seed=seed, setpoint_mode=setpoint_mode, mode=mode,
         noise=parse_noise(noise, seed), plant_params=plant_params, rate_hz=rate, start_s=start, end_s=end,
-        time_column=time_column, time_unit=time_unit, json_out=json_out)
+        time_column=time_column, time_unit=time_unit, json_out=json_out, cluster=cluster)
     stages = Stages(quiet)
     try:
         report = run_tune_job(job, progress=stages)

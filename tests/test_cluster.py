@@ -1,0 +1,150 @@
+"""``--cluster``: sweep and tune on a Dask cluster give what a local run gives; a bad address fails fast."""
+
+from __future__ import annotations
+
+import shutil
+import socket
+import sys
+import time
+from dataclasses import replace
+
+import pytest
+
+import mcs_replay.cli.sweep_cmds
+import mcs_replay.cli.tune_cmds  # noqa: F401 - registers the commands
+from mcs_replay.executor import CONNECT_TIMEOUT_S, InlineExecutor, ProcessExecutor
+from mcs_replay.signals import parse_signal_spec
+from mcs_replay.sweep import SweepJob, run_sweep_job
+from mcs_replay.tune import TuneJob, parse_bounds, run_tune_job
+
+from .conftest import SAMPLES
+from .test_cli import assert_one_line_error, cli
+
+distributed = pytest.importorskip("distributed")
+
+HELI = SAMPLES / "helicopter_telemetry.csv"
+JOY = SAMPLES / "joystick_session.mcap"
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    """Two worker processes on TCP: the work and the signals really travel (pickled, over sockets)."""
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, protocol="tcp",
+                                  dashboard_address=None) as lc:
+        yield lc.scheduler_address
+
+
+def _square(x: float) -> float:
+    return x * x
+
+
+def test_local_executors_return_in_order_and_tell_each_result():
+    for ex in (InlineExecutor(), ProcessExecutor(2)):
+        done: list[int] = []
+        with ex:
+            assert ex.map(_square, [(float(i),) for i in range(6)], done.append) == [i * i for i in range(6)]
+        assert sorted(done) == list(range(6))
+
+
+def test_closed_loop_sweep_on_the_cluster_equals_the_local_run(capsys, tmp_path, cluster):
+    logs = []
+    for i in range(2):
+        logs.append(tmp_path / f"heli{i}.csv")
+        shutil.copy(HELI, logs[-1])
+    args = ["sweep", *map(str, logs), "-s", "setpoint", "-m", "angle", "--plant", "helicopter",
+            "-f", "mcs:ratio=0.01:0.5:20,kp=40|45", "-f", "fd:tau=0.002|0.01", "--end", "6", "-q"]
+    code, out_local, err = cli(capsys, *args, "--jobs", "2", "--table", str(tmp_path / "local.csv"))
+    assert code == 0, err
+    code, out_cluster, err = cli(capsys, *args, "--cluster", cluster,
+                                 "--table", str(tmp_path / "cluster.csv"))
+    assert code == 0, err
+    assert (tmp_path / "cluster.csv").read_bytes() == (tmp_path / "local.csv").read_bytes()
+    assert out_cluster == out_local
+
+
+def test_open_loop_sweep_on_the_cluster_equals_the_local_run_and_moves_the_bar(cluster):
+    class Bar:
+        def __init__(self) -> None:
+            self.total, self.done, self.lines = 0, 0, []
+
+        def stage(self, msg: str) -> None:
+            self.lines.append(msg)
+
+        def info(self, msg: str) -> None:
+            self.lines.append(msg)
+
+        def start(self, total: int) -> None:
+            self.total = total
+
+        def advance(self, n: int) -> None:
+            self.done += n
+
+    job = SweepJob(logs=[JOY, HELI], setpoints=[parse_signal_spec("x=/joy.axes[0]*0.5")],
+                   grids=["mcs:ratio=0.02:0.4:40:log", "cf2:wn=10|20,zeta=0.7|1", "levant", "sg:window=9"])
+    heli = replace(job, logs=[HELI, HELI], setpoints=[parse_signal_spec("x=setpoint")])
+    for j in (replace(job, logs=[JOY, JOY]), heli):
+        local = run_sweep_job(j)
+        bar = Bar()
+        remote = run_sweep_job(replace(j, cluster=cluster), bar)
+        assert _same_rows(remote.rows, local.rows)
+        assert _same_rows(remote.best, local.best)
+        assert bar.total == bar.done == 2 * 46
+        assert any("Dask cluster" in line for line in bar.lines)
+
+
+def _same_rows(a: list[dict], b: list[dict]) -> bool:
+    def same(x: object, y: object) -> bool:
+        return x == y or (isinstance(x, float) and isinstance(y, float) and x != x and y != y)
+
+    return len(a) == len(b) and all(r.keys() == s.keys() and all(same(r[k], s[k]) for k in r)
+                                    for r, s in zip(a, b, strict=True))
+
+
+def test_tune_on_the_cluster_finds_what_the_local_run_finds(cluster):
+    job = TuneJob(logs=[JOY], setpoints=[parse_signal_spec("roll=/joy.axes[0]*0.5"),
+                                         parse_signal_spec("pitch=/joy.axes[1]*0.5")],
+                  plant="quadrotor", setpoint_mode="attitude", run="mcs",
+                  params=["kp_att", "kd_att", "ratio"],
+                  bounds=parse_bounds("kp_att=20:120"), budget=12, particles=6, seed=5, end_s=6.0)
+    local = run_tune_job(job)
+    remote = run_tune_job(replace(job, cluster=cluster))
+    assert remote.best_spec == local.best_spec and remote.best_value == local.best_value
+    assert remote.history == local.history and remote.start_value == local.start_value
+
+
+def test_an_error_on_a_worker_is_one_line(capsys, cluster):
+    # the tick rate is the log's, so the settings are checked on the worker
+    code, _, err = cli(capsys, "sweep", str(HELI), "-s", "setpoint", "-f", "mcs:ratio=0.5:1.5:3", "-q",
+                       "--cluster", cluster)
+    assert_one_line_error(code, err, "setting mcs[ratio=1]", "outside (0, 1)")
+
+
+def _unused_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.parametrize("command", ["sweep", "tune"])
+def test_a_cluster_that_does_not_answer_fails_within_seconds(capsys, command):
+    extra = ["-f", "mcs"] if command == "sweep" else ["--plant", "helicopter", "--params", "kp", "--end", "1"]
+    t0 = time.perf_counter()
+    code, _, err = cli(capsys, command, str(HELI), "-s", "setpoint", "-q", *extra,
+                       "--cluster", f"tcp://127.0.0.1:{_unused_port()}")
+    assert time.perf_counter() - t0 < CONNECT_TIMEOUT_S + 5
+    assert_one_line_error(code, err, "--cluster", "no Dask scheduler answers at tcp://127.0.0.1:")
+
+
+@pytest.mark.parametrize("address", ["not an address", "foo://host:8786", "host:99999", "tcp://:8786"])
+def test_a_malformed_address_is_one_line_at_once(capsys, address):
+    t0 = time.perf_counter()
+    code, _, err = cli(capsys, "sweep", str(HELI), "-s", "setpoint", "-f", "mcs", "-q", "--cluster", address)
+    assert time.perf_counter() - t0 < 5
+    assert_one_line_error(code, err, "--cluster", "is not a scheduler address")
+
+
+def test_without_the_extra_cluster_says_how_to_install_it(capsys, monkeypatch):
+    monkeypatch.setitem(sys.modules, "distributed", None)  # import distributed -> ImportError
+    code, _, err = cli(capsys, "sweep", str(HELI), "-s", "setpoint", "-f", "mcs", "-q",
+                       "--cluster", "tcp://127.0.0.1:8786")
+    assert_one_line_error(code, err, "--cluster", "pip install 'mcs-replay[cluster]'")
