@@ -68,6 +68,7 @@ __all__ = [
     "aggregate_rows",
     "metric_table",
     "run_sweep_job",
+    "scored_signals",
     "sweep_log",
 ]
 
@@ -450,8 +451,27 @@ def _open_loop_rows(task: _Task, sampled: _Sampled) -> list[dict[str, Any]]:
     return rows
 
 
+def scored_signals(plant: Any, axes: Sequence[str]) -> set[str]:
+    """The signals a closed-loop score reads: each axis's response and command, and ``saturated``.
+
+    Parameters
+    ----------
+    plant : PlantDef
+        The plant.
+    axes : sequence of str
+        The setpoint axes.
+
+    Returns
+    -------
+    set of str
+        What to ask ``plant.simulate(..., signals=...)`` to keep (the rest is not stored: a batch of
+        100 quadrotor runs then writes 3 signals per tick instead of 45).
+    """
+    return {plant.response(a) for a in axes} | {plant.command(a) for a in axes} | {"saturated"}
+
+
 def _closed_loop_rows(task: _Task, plant: Any, sampled: _Sampled) -> list[dict[str, Any]]:
-    from .replay import score_batch
+    from .metrics import closed_loop_metrics
 
     job = task.job
     grid = sampled.grid
@@ -459,21 +479,24 @@ def _closed_loop_rows(task: _Task, plant: Any, sampled: _Sampled) -> list[dict[s
     try:
         batch = plant.simulate(sampled.setpoints, grid.h0, runs, mode=job.compare,
                                setpoint_mode=job.setpoint_mode or plant.modes[0], params=task.plant_params,
-                               noise=job.noise, t_ns=grid.t_ns)
+                               noise=job.noise, t_ns=grid.t_ns,
+                               signals=scored_signals(plant, list(sampled.setpoints)))
     except InputError as e:
         raise e.at(source=str(task.log)) from None
     t_s = (grid.t_ns - grid.t_ns[0]) / 1e9
-    scored = score_batch(batch, plant, sampled.setpoints, {}, t_s)
     names = [m.name for m in METRICS]
-    by_label = {s.label: (s, r) for s, r in zip(task.settings, runs, strict=True)}
     rows = []
-    for r in scored:
-        s, run = by_label[r["run"]]
-        given = list(run.gains)
-        rows.append({"log": str(task.log), "setting": s.label, "filter": s.filter.name, "axis": r["axis"],
-                     **_param_columns(s, run), "rate_hz": sampled.rate_hz, "n_ticks": len(grid),
-                     "mode": r["mode"], "gains": json.dumps(r["gains"], sort_keys=True),
-                     "gains_given": ",".join(given), **{k: r[k] for k in names}})
+    # scored as replay.score_batch scores a run (the same closed_loop_metrics), without its step table
+    for b, (s, run) in enumerate(zip(task.settings, runs, strict=True)):
+        sig = batch.run(b)
+        gains = json.dumps(plant.gains(run), sort_keys=True)
+        for axis, x in sampled.setpoints.items():
+            m = closed_loop_metrics(t_s, x, sig[plant.response(axis)], command=sig.get(plant.command(axis)),
+                                    command_limits=plant.command_limits, saturated=sig.get("saturated"))
+            rows.append({"log": str(task.log), "setting": s.label, "filter": s.filter.name, "axis": axis,
+                         **_param_columns(s, run), "rate_hz": sampled.rate_hz, "n_ticks": len(grid),
+                         "mode": batch.mode.value, "gains": gains, "gains_given": ",".join(run.gains),
+                         **{k: m[k] for k in names}})
     return rows
 
 
@@ -481,13 +504,19 @@ def _closed_loop_rows(task: _Task, plant: Any, sampled: _Sampled) -> list[dict[s
 # Aggregates and ranking
 # --------------------------------------------------------------------------------------------------
 
-def _summary(values: np.ndarray) -> tuple[float, float, float]:
-    """Mean, median and worst of one metric over the logs, NaN counting as +inf (module docstring)."""
+def _summaries(values: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per row, the mean, median and worst of one metric over the logs (the columns), NaN counting as +inf.
+
+    A row NaN on every log gives NaN (module docstring).
+    """
     v = np.asarray(values, dtype=np.float64)
-    if v.size == 0 or np.all(np.isnan(v)):
-        return (math.nan, math.nan, math.nan)
+    none = np.all(np.isnan(v), axis=1)
     v = np.where(np.isnan(v), np.inf, v)
-    return (float(np.mean(v)), float(np.median(v)), float(np.max(v)))
+    with np.errstate(invalid="ignore"):  # inf - inf in a median of infinities
+        mean, median, worst = np.mean(v, axis=1), np.median(v, axis=1), np.max(v, axis=1)
+    for a in (mean, median, worst):
+        a[none] = np.nan
+    return mean, median, worst
 
 
 def aggregate_rows(rows: Sequence[dict[str, Any]], metrics: Sequence[Metric]) -> list[dict[str, Any]]:
@@ -518,10 +547,20 @@ def aggregate_rows(rows: Sequence[dict[str, Any]], metrics: Sequence[Metric]) ->
         first = mine[0]
         agg = {k: v for k, v in first.items() if k not in names and k not in ("log", "n_ticks", "rate_hz")}
         agg["n_logs"] = len(mine)
-        for m in metrics:
-            mean, median, worst = _summary(np.array([r[m.name] for r in mine], dtype=np.float64))
-            agg[f"{m.name}_mean"], agg[f"{m.name}_median"], agg[f"{m.name}_worst"] = mean, median, worst
         out.append(agg)
+    # the groups of one size at once: a (groups, logs) array per metric, reduced along the logs
+    by_size: dict[int, list[int]] = {}
+    for g, mine in enumerate(groups.values()):
+        by_size.setdefault(len(mine), []).append(g)
+    members = list(groups.values())
+    for idx in by_size.values():
+        for m in metrics:
+            v = np.array([[r[m.name] for r in members[g]] for g in idx], dtype=np.float64)
+            mean, median, worst = _summaries(v)
+            for j, g in enumerate(idx):
+                out[g][f"{m.name}_mean"] = float(mean[j])
+                out[g][f"{m.name}_median"] = float(median[j])
+                out[g][f"{m.name}_worst"] = float(worst[j])
     return out
 
 

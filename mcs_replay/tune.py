@@ -461,6 +461,7 @@ class _Evaluation:
 def _simulate(ev: _Evaluation, plant: Any, runs: Sequence[Run]) -> tuple[np.ndarray, np.ndarray]:
     """Each run's metric per log and axis, and the fraction of ticks it lasted (``TuneProblem.simulate``)."""
     from .metrics import closed_loop_metrics
+    from .sweep import scored_signals
 
     n_components = sum(len(ld.setpoints) for ld in ev.logs)
     values = np.full((len(runs), n_components), np.nan)
@@ -469,7 +470,8 @@ def _simulate(ev: _Evaluation, plant: Any, runs: Sequence[Run]) -> tuple[np.ndar
     for ld in ev.logs:
         try:
             batch = plant.simulate(ld.setpoints, ld.h0, runs, mode=ev.mode, setpoint_mode=ev.setpoint_mode,
-                                   params=ev.params, noise=ev.noise, t_ns=ld.t_ns)
+                                   params=ev.params, noise=ev.noise, t_ns=ld.t_ns,
+                                   signals=scored_signals(plant, list(ld.setpoints)))
         except InputError as e:
             raise e.at(source=ld.name) from None
         n = ld.t_s.size

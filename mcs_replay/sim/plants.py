@@ -7,7 +7,7 @@ To add a plant: a plant module under :mod:`mcs_replay.plants`, its loop under
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Collection, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -42,7 +42,9 @@ class PlantDef:
     params_type : type
         The parameter dataclass, with ``from_mapping(mapping, source=...)``.
     simulate : Callable
-        ``simulate(setpoints, h0, runs, *, mode, setpoint_mode, params, noise, t_ns) -> SimBatch``.
+        ``simulate(setpoints, h0, runs, *, mode, setpoint_mode, params, noise, t_ns, signals=None)
+        -> SimBatch``; ``signals``: the names the caller reads (the batch holds at least those;
+        None: every signal).
     paper_runs : Callable
         The paper's two runs (``conventional``, ``mcs``) for this plant.
     paper_filter : Callable
@@ -157,8 +159,8 @@ def _helicopter() -> PlantDef:
 
     def simulate(setpoints: Mapping[str, np.ndarray], h0: float, runs: Sequence[Run], *,
                  mode: CompareMode, setpoint_mode: str, params: HelicopterParams, noise: Noise,
-                 t_ns: np.ndarray | None = None) -> SimBatch:
-        (x,) = setpoints.values()
+                 t_ns: np.ndarray | None = None, signals: Collection[str] | None = None) -> SimBatch:
+        (x,) = setpoints.values()  # a handful of signals: every one is kept
         return loop.simulate_helicopter(x, h0, runs, params=params, mode=mode, noise=noise, t_ns=t_ns)
 
     def paper_filter(name: str) -> FilterSpec:
@@ -186,9 +188,9 @@ def _quadrotor() -> PlantDef:
 
     def simulate(setpoints: Mapping[str, np.ndarray], h0: float, runs: Sequence[Run], *,
                  mode: CompareMode, setpoint_mode: str, params: QuadrotorParams, noise: Noise,
-                 t_ns: np.ndarray | None = None) -> SimBatch:
+                 t_ns: np.ndarray | None = None, signals: Collection[str] | None = None) -> SimBatch:
         return loop.simulate_quadrotor(setpoints, h0, runs, setpoint_mode=setpoint_mode, params=params,
-                                       mode=mode, noise=noise, t_ns=t_ns)
+                                       mode=mode, noise=noise, t_ns=t_ns, signals=signals)
 
     return PlantDef(
         name="quadrotor", summary="Crazyflie 2.0 quadrotor (Bouabdallah model), cascaded PD+FF at 100 Hz",

@@ -64,7 +64,7 @@ import itertools
 import math
 import os
 import threading
-from collections.abc import Mapping, Sequence
+from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass
 from enum import StrEnum
 
@@ -393,22 +393,37 @@ def _prepare(setpoints: Mapping[str, np.ndarray], h0: float, runs: Sequence[Run]
                   process, tuple(inner), tuple(outer), tuple(gains), tau_in, tau_out)
 
 
-def _batch(setup: _Setup, out: np.ndarray, diverged_at: np.ndarray) -> SimBatch:
+def _batch(setup: _Setup, out: np.ndarray, diverged_at: np.ndarray,
+           names: Sequence[str] = _NAMES) -> SimBatch:
     return SimBatch(t_ns=setup.t_ns, runs=setup.runs, mode=setup.mode,
-                    signals={name: out[i] for i, name in enumerate(_NAMES)}, diverged_at=diverged_at)
+                    signals={name: out[i] for i, name in enumerate(names)}, diverged_at=diverged_at)
+
+
+def _kept(signals: Collection[str] | None) -> tuple[tuple[str, ...], np.ndarray]:
+    """The signals to record, in :data:`SIGNALS` order, and each signal's row in the output (-1: not kept)."""
+    if signals is None:
+        return _NAMES, np.arange(len(_NAMES), dtype=np.int64)
+    unknown = sorted(set(signals) - set(_NAMES))
+    if unknown:
+        raise InputError(f"unknown signal {unknown[0]!r}; valid: {', '.join(_NAMES)}", where="signals")
+    names = tuple(n for n in _NAMES if n in set(signals))
+    slot = np.full(len(_NAMES), -1, dtype=np.int64)
+    for j, name in enumerate(names):
+        slot[_NAMES.index(name)] = j
+    return names, slot
 
 
 _COMPILE_LOCK = threading.Lock()
 _compiled = False
 
 
-def _compile_once(args: tuple, out: np.ndarray, diverged_at: np.ndarray) -> None:
+def _compile_once(args: tuple, slot: np.ndarray, out: np.ndarray, diverged_at: np.ndarray) -> None:
     """Compile (or load) the kernel before any thread calls it: an empty range of runs."""
     global _compiled
     if not _compiled:
         with _COMPILE_LOCK:
             if not _compiled:
-                _quad_kernel(*args, 0, 0, out, diverged_at)
+                _quad_kernel(*args, slot, 0, 0, out, diverged_at)
                 _compiled = True
 
 
@@ -433,7 +448,8 @@ def simulate_quadrotor(setpoints: Mapping[str, np.ndarray], h0: float, runs: Seq
                        mode: CompareMode | str = CompareMode.FAIR,
                        noise: Noise = Noise(),  # noqa: B008 - frozen
                        initial_state: Mapping[str, float] | None = None, substeps: int = 10,
-                       t_ns: np.ndarray | None = None, threads: int | None = None) -> SimBatch:
+                       t_ns: np.ndarray | None = None, threads: int | None = None,
+                       signals: Collection[str] | None = None) -> SimBatch:
     """Run a batch of closed loops of the quadrotor over the same setpoints (compiled kernel).
 
     The kernel is compiled by numba on the first call (cached on disk); the
@@ -475,20 +491,24 @@ def simulate_quadrotor(setpoints: Mapping[str, np.ndarray], h0: float, runs: Seq
     threads : int, optional
         Threads the batch is split over (runs are independent, so the result does
         not depend on it); default one per CPU, at most one per run.
+    signals : collection of str, optional
+        Record only these of :data:`SIGNALS` (a sweep scoring 100 runs needs 3
+        of the 45: the memory written per tick, not the arithmetic, then
+        bounds a batch); default every one. The others are not in the result.
 
     Returns
     -------
     SimBatch
-        ``signals`` as :data:`SIGNALS`, each (B, n); ``diverged_at`` per run
-        (module docstring), -1 if never.
+        ``signals`` as :data:`SIGNALS` (or the ones asked for), each (B, n);
+        ``diverged_at`` per run (module docstring), -1 if never.
 
     Raises
     ------
     InputError
         If a setpoint axis is not one of the mode's, the arrays are not
         non-empty, finite, 1-D and of one length, or ``h0``, ``substeps``,
-        ``setpoint_mode``, ``mode``, the noise, the initial state or ``threads``
-        is invalid, or there are no runs.
+        ``setpoint_mode``, ``mode``, the noise, the initial state, ``threads``
+        or a signal's name is invalid, or there are no runs.
     FilterParameterError
         If a run's gain key is unknown (named, with the valid ones), a gain is
         invalid, or a generator's parameters are invalid or it has no linear
@@ -496,6 +516,7 @@ def simulate_quadrotor(setpoints: Mapping[str, np.ndarray], h0: float, runs: Seq
     """
     s = _prepare(setpoints, h0, runs, setpoint_mode, params, mode, noise, initial_state, substeps, t_ns)
     workers = _workers(threads, len(s.runs))
+    names, slot = _kept(signals)
     nb, n, m = len(s.runs), s.sp.shape[0], _MAX_ORDER
     arrays = []
     for forms in (s.inner, s.outer):
@@ -514,25 +535,25 @@ def simulate_quadrotor(setpoints: Mapping[str, np.ndarray], h0: float, runs: Seq
                 rf[b] = f.reads_first
         arrays.append((A, Bv, C, D, s0, y0, rf))
     gains = np.array([g.as_array() for g in s.gains])
-    out = np.full((len(_NAMES), nb, n), np.nan)
+    out = np.empty((len(names), nb, n))  # the kernel writes every entry
     diverged_at = np.full(nb, -1, dtype=np.int64)
     (ai, bi, ci, di, s0i, y0i, rfi), (ao, bo, co, do, s0o, y0o, rfo) = arrays
     args = (s.position, s.sp, s.state0, s.params.as_array(), s.h0, s.substeps, gains,
             ai, bi, ci, di, s0i, y0i, rfi, ao, bo, co, do, s0o, y0o, rfo,
             s.tau_inner, s.tau_outer, s.sensor, s.process, MIN_TILT_COSINE, DIVERGE_DISTANCE, DIVERGE_FLOOR)
-    _compile_once(args, out, diverged_at)
+    _compile_once(args, slot, out, diverged_at)
     if workers == 1:
-        _quad_kernel(*args, 0, nb, out, diverged_at)
+        _quad_kernel(*args, slot, 0, nb, out, diverged_at)
     else:
         from concurrent.futures import ThreadPoolExecutor
 
         bounds = np.linspace(0, nb, workers + 1).round().astype(np.int64)
         with ThreadPoolExecutor(max_workers=workers) as pool:
-            jobs = [pool.submit(_quad_kernel, *args, int(lo), int(hi), out, diverged_at)
+            jobs = [pool.submit(_quad_kernel, *args, slot, int(lo), int(hi), out, diverged_at)
                     for lo, hi in itertools.pairwise(bounds)]
             for job in jobs:
                 job.result()
-    return _batch(s, out, diverged_at)
+    return _batch(s, out, diverged_at, names)
 
 
 def simulate_quadrotor_reference(setpoints: Mapping[str, np.ndarray], h0: float, runs: Sequence[Run], *,
@@ -694,7 +715,7 @@ def simulate_quadrotor_reference(setpoints: Mapping[str, np.ndarray], h0: float,
 def _quad_kernel(position, sp, state0, phys, h0, substeps, gains,
                  a_in, b_in, c_in, d_in, s0_in, y0_in, rf_in,
                  a_out, b_out, c_out, d_out, s0_out, y0_out, rf_out,
-                 tau_in, tau_out, sensor, process, min_cos, max_dist, floor, b_lo, b_hi, out,
+                 tau_in, tau_out, sensor, process, min_cos, max_dist, floor, slot, b_lo, b_hi, out,
                  diverged_at):  # pragma: no cover - compiled
     n = sp.shape[0]
     mass, arm, ix, iy, iz, jr = phys[0], phys[1], phys[2], phys[3], phys[4], phys[5]
@@ -719,8 +740,9 @@ def _quad_kernel(position, sp, state0, phys, h0, substeps, gains,
     acc_o = np.empty(3)
     w = np.empty(4)
     wc = np.empty(4)
-    nsig = out.shape[0]
-    rec = np.empty((n, nsig))
+    nsig = slot.shape[0]
+    nkeep = out.shape[0]
+    rec = np.empty((n, nkeep))  # the run's kept signals, tick by tick
     for b in range(b_lo, b_hi):
         last = n
         for i in range(16):
@@ -746,9 +768,13 @@ def _quad_kernel(position, sp, state0, phys, h0, substeps, gains,
                     bad = True
             if bad:
                 for i in range(16):
-                    rec[k, i] = s[i]
+                    r = slot[i]
+                    if r >= 0:
+                        rec[k, r] = s[i]
                 for i in range(16, nsig):
-                    rec[k, i] = nan
+                    r = slot[i]
+                    if r >= 0:
+                        rec[k, r] = nan
                 diverged_at[b] = k
                 last = k + 1
                 break
@@ -869,21 +895,45 @@ def _quad_kernel(position, sp, state0, phys, h0, substeps, gains,
                 wc[i] = vc
             # --- record tick k
             for i in range(16):
-                rec[k, i] = s[i]
+                r = slot[i]
+                if r >= 0:
+                    rec[k, r] = s[i]
             for i in range(12):
-                rec[k, 16 + i] = ym[i]
+                r = slot[16 + i]
+                if r >= 0:
+                    rec[k, r] = ym[i]
             for a in range(3):
-                rec[k, 28 + a] = yo[a, 0]
-                rec[k, 31 + a] = yi[a, 0]
-            rec[k, 34] = rc
-            rec[k, 35] = pc
-            rec[k, 36] = u1
-            rec[k, 37] = u2
-            rec[k, 38] = u3
-            rec[k, 39] = u4
+                r = slot[28 + a]
+                if r >= 0:
+                    rec[k, r] = yo[a, 0]
+                r = slot[31 + a]
+                if r >= 0:
+                    rec[k, r] = yi[a, 0]
+            r = slot[34]
+            if r >= 0:
+                rec[k, r] = rc
+            r = slot[35]
+            if r >= 0:
+                rec[k, r] = pc
+            r = slot[36]
+            if r >= 0:
+                rec[k, r] = u1
+            r = slot[37]
+            if r >= 0:
+                rec[k, r] = u2
+            r = slot[38]
+            if r >= 0:
+                rec[k, r] = u3
+            r = slot[39]
+            if r >= 0:
+                rec[k, r] = u4
             for i in range(4):
-                rec[k, 40 + i] = wc[i]
-            rec[k, 44] = 1.0 if sat else 0.0
+                r = slot[40 + i]
+                if r >= 0:
+                    rec[k, r] = wc[i]
+            r = slot[44]
+            if r >= 0:
+                rec[k, r] = 1.0 if sat else 0.0
             # --- plant: RK4 substeps with the rotor commands held
             for _sub in range(substeps):
                 for stage in range(4):
@@ -929,7 +979,9 @@ def _quad_kernel(position, sp, state0, phys, h0, substeps, gains,
                     kk[stage, 15] = tm * (min(max(wc[3], wmin), wmax) - w3)
                 for i in range(16):
                     s[i] = s[i] + (dt / 6.0) * (kk[0, i] + 2.0 * kk[1, i] + 2.0 * kk[2, i] + kk[3, i])
-        # --- copy the run's record out (one contiguous row per signal)
-        for i in range(nsig):
+        # --- copy the run's record out (one contiguous row per signal); after a divergence NaN
+        for i in range(nkeep):
             for j in range(last):
                 out[i, b, j] = rec[j, i]
+            for j in range(last, n):
+                out[i, b, j] = nan
