@@ -69,6 +69,11 @@ def best_lag(x: np.ndarray, q: np.ndarray, h0: float, max_lag_s: float = 1.0) ->
     Searched over whole ticks from 0 to ``max_lag_s`` and refined between ticks
     by a parabola through the three smallest errors.
 
+    The errors of every lag come from one FFT cross-correlation and cumulative
+    sums (O(n log n), not O(n × lags)); the lags whose error is within a
+    rounding bound of the smallest, and their neighbours, are then computed
+    directly, so the result is the direct search's to the last bit.
+
     Parameters
     ----------
     x : numpy.ndarray
@@ -91,7 +96,7 @@ def best_lag(x: np.ndarray, q: np.ndarray, h0: float, max_lag_s: float = 1.0) ->
     lmax = int(min(round(max_lag_s / h0), n // 2))
     if lmax < 1 or np.ptp(x) == 0.0:
         return 0.0
-    err = np.array([np.mean((q[lag:] - x[: n - lag]) ** 2) for lag in range(lmax + 1)])
+    err = _lag_errors(x, q, lmax)
     i = int(np.argmin(err))
     frac = 0.0
     if 0 < i < lmax:
@@ -100,6 +105,54 @@ def best_lag(x: np.ndarray, q: np.ndarray, h0: float, max_lag_s: float = 1.0) ->
         if den > 0:
             frac = 0.5 * (a - c) / den
     return float((i + frac) * h0)
+
+
+_DIRECT_LAGS = 32
+"""Up to this many lags, :func:`best_lag` computes every error directly."""
+
+
+def _lag_error(x: np.ndarray, q: np.ndarray, lag: int) -> float:
+    n = x.size
+    return float(np.mean((q[lag:] - x[: n - lag]) ** 2))
+
+
+def _lag_errors(x: np.ndarray, q: np.ndarray, lmax: int) -> np.ndarray:
+    """mean (q[k] - x[k-L])² for L = 0..lmax: exact near the minimum, an upper-bounded estimate elsewhere.
+
+    Every lag that could be the minimum or its neighbour holds the direct value
+    (:func:`_lag_error`); the others hold the FFT estimate, which is above the
+    smallest direct value by more than its rounding bound.
+    """
+    n = x.size
+    if lmax < _DIRECT_LAGS or not (np.all(np.isfinite(x)) and np.all(np.isfinite(q))):
+        return np.array([_lag_error(x, q, lag) for lag in range(lmax + 1)])
+    from scipy import fft
+
+    lags = np.arange(lmax + 1)
+    m = fft.next_fast_len(n + lmax + 1, real=True)
+    cross = fft.irfft(fft.rfft(q, m) * np.conj(fft.rfft(x, m)), m)[: lmax + 1]  # sum_k q[k] x[k-L]
+    q2 = np.cumsum((q * q)[::-1])[::-1]   # q2[L] = sum_{k >= L} q[k]²
+    x2 = np.cumsum(x * x)                 # x2[j] = sum_{k <= j} x[k]²
+    count = n - lags
+    est = (q2[lags] + x2[n - 1 - lags] - 2.0 * cross) / count
+    # rounding of the FFT and the sums: far below 1e-9 of the energy per term (generous on purpose)
+    bound = 1e-9 * (q2[0] + x2[-1]) / count
+    candidates = np.flatnonzero(est - bound <= np.min(est + bound))
+    if candidates.size > _DIRECT_LAGS:
+        return np.array([_lag_error(x, q, lag) for lag in range(lmax + 1)])
+    err = est + bound  # an upper bound of every error not computed directly ...
+    exact = set()
+    for c in candidates:
+        exact.update(int(j) for j in (c - 1, c, c + 1) if 0 <= j <= lmax)
+    for j in exact:
+        err[j] = _lag_error(x, q, j)
+    # ... and above every candidate's direct value only if it is no candidate: make sure
+    lowest = min(err[j] for j in candidates)
+    outside = np.ones(lmax + 1, dtype=bool)
+    outside[list(exact)] = False
+    if np.any(est[outside] - bound[outside] <= lowest) or int(np.argmin(err)) not in set(candidates.tolist()):
+        return np.array([_lag_error(x, q, lag) for lag in range(lmax + 1)])
+    return err
 
 
 def step_indices(x: np.ndarray, rel_threshold: float = 0.1) -> np.ndarray:

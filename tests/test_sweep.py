@@ -16,7 +16,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import mcs_replay.cli.sweep_cmds  # noqa: F401 - registers the command until the CLI package imports it
-from mcs_replay.exceptions import McsReplayWarning, SpecError
+from mcs_replay.exceptions import InputError, McsReplayWarning, SpecError
 from mcs_replay.filters import FILTERS, LinearForm, bd, fd, mcs, run_linear_form
 from mcs_replay.filters.batch import (
     LANES,
@@ -439,3 +439,60 @@ def test_an_error_in_a_worker_process_is_one_line(capsys, tmp_path):
     code, _, err = cli(capsys, "sweep", str(HELI), str(tmp_path / "missing.csv"), "-s", "setpoint",
                        "-f", "mcs", "--jobs", "2", "-q")
     assert_one_line_error(code, err, "missing.csv", "no such file")
+
+
+def test_a_quadrotor_batch_keeping_a_few_signals_records_them_as_the_full_batch_does():
+    from mcs_replay.sim import Noise, Run
+    from mcs_replay.sim.plants import get_plant
+    from mcs_replay.sim.quadrotor_loop import SIGNALS, simulate_quadrotor
+    from mcs_replay.spec import parse_filter_spec
+    from mcs_replay.sweep import scored_signals
+
+    n = 400
+    sp = {"roll": np.r_[np.zeros(20), np.full(n - 20, 0.3)], "z": np.full(n, 0.5)}
+    runs = [Run(f"r{i}", parse_filter_spec(f"mcs:ratio={r}"), {"kp_att": 60.0}) for i, r in
+            enumerate((0.02, 0.06, 0.2))] + [Run("wild", parse_filter_spec("fd:tau=0"), {"kp_att": 5000.0})]
+    kw = {"setpoint_mode": "attitude", "noise": Noise(0.01, 1.0, 3)}
+    full = simulate_quadrotor(sp, 0.01, runs, **kw)
+    keep = scored_signals(get_plant("quadrotor"), list(sp))
+    assert keep == {"roll", "z", "u1", "u2", "saturated"}
+    few = simulate_quadrotor(sp, 0.01, runs, signals=keep, **kw)
+    assert set(few.signals) == keep and len(SIGNALS) == 45
+    np.testing.assert_array_equal(few.diverged_at, full.diverged_at)
+    assert full.diverged_at[-1] > 0  # the tail after a divergence is NaN in both
+    for name in keep:
+        np.testing.assert_array_equal(few.signals[name], full.signals[name], err_msg=name)
+    with pytest.raises(InputError, match="unknown signal 'rol'"):
+        simulate_quadrotor(sp, 0.01, runs, signals=["rol"], **kw)
+
+
+def _direct_best_lag(x, q, h0, max_lag_s):
+    """The search best_lag replaced: every lag's error computed directly (O(n × lags))."""
+    n = x.size
+    lmax = int(min(round(max_lag_s / h0), n // 2))
+    if lmax < 1 or np.ptp(x) == 0.0:
+        return 0.0
+    err = np.array([np.mean((q[lag:] - x[: n - lag]) ** 2) for lag in range(lmax + 1)])
+    i = int(np.argmin(err))
+    frac = 0.0
+    if 0 < i < lmax:
+        a, b, c = err[i - 1], err[i], err[i + 1]
+        if a - 2.0 * b + c > 0:
+            frac = 0.5 * (a - c) / (a - 2.0 * b + c)
+    return float((i + frac) * h0)
+
+
+def test_best_lag_by_fft_is_the_direct_search_to_the_last_bit():
+    rng = np.random.default_rng(7)
+    h0 = 0.01
+    for trial in range(60):
+        n = int(rng.integers(100, 3000))
+        x = [np.cumsum(rng.standard_normal(n)), np.repeat(rng.standard_normal(n // 25 + 1), 25)[:n],
+             np.sin(np.arange(n) * h0 * rng.uniform(0.2, 4.0)), np.arange(n) * 0.5,
+             np.round(np.cumsum(rng.standard_normal(n))) * 1e6][trial % 5]
+        q = [mcs(x, h0, ratio=float(rng.uniform(0.005, 0.5))).q, x.copy(),
+             np.r_[np.full(7, x[0]), x[:-7]]][trial % 3]  # a filter, no delay at all, a pure delay
+        for max_lag_s in (0.2, 1.0, 5.0):
+            assert best_lag(x, q, h0, max_lag_s) == _direct_best_lag(x, q, h0, max_lag_s), (trial, max_lag_s)
+    x = np.cumsum(rng.standard_normal(1000))
+    assert best_lag(x, np.r_[np.full(7, x[0]), x[:-7]], h0) == pytest.approx(0.07, abs=1e-4)

@@ -1,7 +1,8 @@
 """Benchmark: the batched filter kernel, and a 100-setting quadrotor sweep against 100 replays one by one.
 
-Run: ``python tests/bench/bench_sweep.py`` (not part of the test suite; the
-machines are shared and noisy, so it prints the best of a few repeats).
+Run: ``python tests/bench/bench_sweep.py [kernel|sweep]`` (not part of the test
+suite; the machines are shared and noisy, so it prints the best of a few repeats;
+without an argument it runs both parts).
 
 1. The batched kernel (:func:`mcs_replay.filters.batch.batch_stats`, metrics
    computed as it goes, nothing stored per tick): ns per sample and setting for
@@ -11,13 +12,16 @@ machines are shared and noisy, so it prints the best of a few repeats).
    Target (issue 4): K >= 16 at <= 5 ns per sample and setting.
 2. ``sweep`` of 100 MCS settings with the quadrotor (attitude mode) over the
    bundled joystick session, against 100 ``replay`` jobs of one run each, one
-   after the other, measured in the same process after a warm-up.
+   after the other, measured in the same process after a warm-up, in rounds that
+   alternate the two (so a change of the machine's load hits both): the ratio of
+   the best times.
    Target (issue 4): the sweep costs at most a fifth of the replays.
 """
 
 from __future__ import annotations
 
 import os
+import sys
 import time
 from pathlib import Path
 
@@ -33,6 +37,7 @@ REPO = Path(__file__).resolve().parents[2]
 JOYSTICK = REPO / "samples" / "joystick_session.mcap"
 N = 10**6
 H0 = 0.01
+ROUNDS = 3
 
 
 def best_of(fn, repeat=3):
@@ -74,8 +79,10 @@ def sweep_vs_replays() -> None:
                              runs=[f"mcs:ratio={float(r)!r}"]) for r in ratios]
     run_sweep_job(sweep_job)          # warm-up: compile or load every kernel, read the log once
     run_replay_job(replay_jobs[0])
-    t_sweep = best_of(lambda: run_sweep_job(sweep_job), repeat=2)
-    t_replays = best_of(lambda: [run_replay_job(j) for j in replay_jobs], repeat=1)
+    t_sweep = t_replays = float("inf")
+    for _ in range(ROUNDS):
+        t_sweep = min(t_sweep, best_of(lambda: run_sweep_job(sweep_job), repeat=1))
+        t_replays = min(t_replays, best_of(lambda: [run_replay_job(j) for j in replay_jobs], repeat=1))
     one = best_of(lambda: run_replay_job(replay_jobs[0]), repeat=3)
     report = run_sweep_job(sweep_job)
     ticks = report.logs[0]["n_ticks"]
@@ -86,8 +93,11 @@ def sweep_vs_replays() -> None:
 
 
 def main() -> None:
-    kernel()
-    sweep_vs_replays()
+    part = sys.argv[1] if len(sys.argv) > 1 else "both"
+    if part in ("kernel", "both"):
+        kernel()
+    if part in ("sweep", "both"):
+        sweep_vs_replays()
 
 
 if __name__ == "__main__":
