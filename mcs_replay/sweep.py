@@ -904,7 +904,7 @@ def _write_rrd(job: SweepJob, report: SweepReport, grids: Sequence[GridSpec], pl
     import rerun.blueprint as rrb
 
     from .io.atomic import atomic_output
-    from .io.rerun_writer import MEASURED_COLOR, SETPOINT_COLOR, TIMELINE, robust_range
+    from .io.rerun_writer import MEASURED_COLOR, SETPOINT_COLOR, TIMELINE, Series, robust_range, send_series
 
     esc = rr.escape_entity_path_part
     metrics = [m for m in report.metrics if m.lower_is_better is not None]
@@ -912,32 +912,15 @@ def _write_rrd(job: SweepJob, report: SweepReport, grids: Sequence[GridSpec], pl
     agg = {(a["setting"], a["axis"]): a for a in report.aggregates}
     axes = list(dict.fromkeys(a["axis"] for a in report.aggregates))
     n_logs = len(report.logs)
-    sends: list[Callable[[Any], None]] = []
+    series: list[Series] = []
     tabs = []
     first_timeline = None
     grid_names = _grid_names(grids)
 
-    def line(path: str, name: str, color: tuple[int, int, int], width: float = 2.0,
-             step: bool = False) -> None:
-        def send(rec: Any) -> None:
-            rec.log(path, rr.SeriesLines(colors=[color], names=[name], widths=[width],
-                                         interpolation_mode="StepAfter" if step else "Linear"), static=True)
-        sends.append(send)
-
-    def points(path: str, name: str, color: tuple[int, int, int]) -> None:
-        sends.append(lambda rec: rec.log(path, rr.SeriesPoints(colors=[color], names=[name], markers="circle",
-                                                               marker_sizes=[3.0]), static=True))
-
-    def seq(path: str, timeline: str, idx: np.ndarray, values: np.ndarray) -> None:
-        v = np.where(np.isfinite(values), values, np.nan).astype(np.float64)
-        sends.append(lambda rec: rec.send_columns(path, indexes=[rr.TimeColumn(timeline, sequence=idx)],
-                                                  columns=rr.Scalars.columns(scalars=v)))
-
-    def timed(path: str, t_ns: np.ndarray, values: np.ndarray) -> None:
-        v = np.ascontiguousarray(values, dtype=np.float64)
-        sends.append(lambda rec: rec.send_columns(
-            path, indexes=[rr.TimeColumn(TIMELINE, timestamp=np.asarray(t_ns).astype("datetime64[ns]"))],
-            columns=rr.Scalars.columns(scalars=v)))
+    def timed(path: str, name: str, color: tuple[int, int, int], t_ns: np.ndarray, values: np.ndarray,
+              width: float = 2.0, step: bool = False) -> None:
+        series.append(Series(path, name, np.asarray(t_ns, dtype=np.int64), np.asarray(values, np.float64),
+                             color, width, step))
 
     def view(title: str, paths: Sequence[str], y_range: tuple[float, float] | None = None,
              legend: bool | None = None) -> Any:
@@ -966,8 +949,8 @@ def _write_rrd(job: SweepJob, report: SweepReport, grids: Sequence[GridSpec], pl
                 keys = [keys[round(i)] for i in np.linspace(0, len(keys) - 1, _MAX_GROUPS)]
             value_path = f"{root}/value"
             numeric = [float(v) if isinstance(v, (int, float)) else math.nan for v in ax.values]
-            points(value_path, ax.key, (110, 110, 110))
-            seq(value_path, timeline, np.arange(len(ax.values)), np.array(numeric))
+            series.append(Series(value_path, ax.key, np.arange(len(ax.values), dtype=np.int64),
+                                 np.array(numeric), (110, 110, 110), 3.0, timeline=timeline, points=True))
             over = f"; metrics: mean over the {n_logs} logs" if n_logs > 1 else ""
             panels = [view(f"{ax.key} at each index of the {ax.key} timeline{over}", [value_path])]
             for mi, m in enumerate(metrics):
@@ -982,8 +965,8 @@ def _write_rrd(job: SweepJob, report: SweepReport, grids: Sequence[GridSpec], pl
                         vals = np.array([agg[(s.label, axis)][f"{m.name}_mean"] for s in members])
                         name = " ".join(t for t in (glabel, axis if len(axes) > 1 else "") if t) or m.name
                         path = f"{root}/{esc(m.name)}/{esc(glabel or 'all')}/{esc(axis)}"
-                        line(path, name, color, 2.0)
-                        seq(path, timeline, idx, vals)
+                        series.append(Series(path, name, idx, vals.astype(np.float64), color, 2.0,
+                                             timeline=timeline))
                         paths.append(path)
                 unit = f" [{m.unit}]" if m.unit and m.unit != "-" else ""
                 # one legend (the first metric's): the colors mean the same in every panel
@@ -1005,24 +988,20 @@ def _write_rrd(job: SweepJob, report: SweepReport, grids: Sequence[GridSpec], pl
             base = f"responses/{esc(lname)}/{esc(axis)}"
             sp = sampled.pairs[axis].setpoint
             paths = [f"{base}/setpoint"]
-            line(paths[0], "setpoint", SETPOINT_COLOR, 1.5, step=True)
-            timed(paths[0], sp.t_ns, sp.values)
+            timed(paths[0], "setpoint", SETPOINT_COLOR, sp.t_ns, sp.values, 1.5, step=True)
             if sampled.pairs[axis].measured is not None:
                 mm = sampled.pairs[axis].measured
                 paths.append(f"{base}/recorded")
-                line(paths[-1], "recorded", MEASURED_COLOR, 1.5)
-                timed(paths[-1], mm.t_ns, mm.values)
+                timed(paths[-1], "recorded", MEASURED_COLOR, mm.t_ns, mm.values, 1.5)
             second, second_values = [], []
             key2 = "rate" if plant is None else "command"
             for i, (label, per_axis) in enumerate(resp.items()):
                 color = _PAPER_COLOR if label.startswith("paper") else _COLORS[i % len(_COLORS)]
                 p1 = f"{base}/{esc(label)}/response"
-                line(p1, label, color, 2.0)
-                timed(p1, t, per_axis[axis]["response"])
+                timed(p1, label, color, t, per_axis[axis]["response"])
                 paths.append(p1)
                 p2 = f"{base}/{esc(label)}/{key2}"
-                line(p2, label, color, 1.5)
-                timed(p2, t, per_axis[axis][key2])
+                timed(p2, label, color, t, per_axis[axis][key2], 1.5)
                 second.append(p2)
                 second_values.append(per_axis[axis][key2])
             what = "q" if plant is None else f"simulated {plant.response(axis)}"
@@ -1051,8 +1030,8 @@ def _write_rrd(job: SweepJob, report: SweepReport, grids: Sequence[GridSpec], pl
                 raise OutputError(f"cannot write the Rerun recording: {e}", source=str(job.rrd)) from None
             rec.send_recording_name(f"sweep of {len(report.settings)} settings over {n_logs} logs")
             rec.log(_NOTE_PATH, rr.TextDocument(note), static=True)
-            for send in sends:
-                send(rec)
+            for s in series:
+                send_series(rec, s, job.rrd)
             rec.flush()
         finally:
             rec.disconnect()

@@ -21,7 +21,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -46,13 +46,14 @@ __all__ = [
     "Series",
     "build_blueprint",
     "robust_range",
+    "send_series",
     "signal_panels",
     "write_recording",
     "write_rrd",
 ]
 
 TIMELINE = "log_time"
-"""The one timeline of every recording: timestamps on the log's clock."""
+"""The timeline of every recording: timestamps on the log's clock (a :class:`Series` may use its own)."""
 
 Color = tuple[int, int, int]
 
@@ -95,15 +96,21 @@ class Series:
     name : str
         The legend name.
     t_ns : numpy.ndarray
-        Shape (n,), int64: timestamps, ns on the log's clock.
+        Shape (n,), int64: on :data:`TIMELINE`, timestamps, ns on the log's clock; on any
+        other ``timeline``, the sequence index of each value on it (e.g. a swept parameter's index).
     values : numpy.ndarray
-        Shape (n,), float64: the values, in the series' unit.
+        Shape (n,), float64: the values, in the series' unit (on a sequence timeline a
+        non-finite value is logged as NaN: a gap).
     color : tuple of int
         RGB, 0-255.
     width : float
-        Line width, UI points.
+        Line width, UI points (the marker size with ``points``).
     step : bool
         Draw as a zero-order hold (each value held until the next sample) instead of straight segments.
+    timeline : str
+        The timeline the values are on: :data:`TIMELINE` (timestamps) or the name of a sequence timeline.
+    points : bool
+        Draw markers at the values instead of a line.
     """
 
     path: str
@@ -113,6 +120,8 @@ class Series:
     color: Color
     width: float = 1.5
     step: bool = False
+    timeline: str = TIMELINE
+    points: bool = False
 
 
 @dataclass(frozen=True, eq=False)
@@ -385,8 +394,23 @@ def build_blueprint(groups: Sequence[PanelGroup]) -> rrb.Blueprint:
     )
 
 
-def _send(rec: rr.RecordingStream, s: Series, out_path: Path) -> None:
-    """Log one series's style (static) and its samples (one column-wise send)."""
+def send_series(rec: rr.RecordingStream, s: Series, out_path: Path) -> None:
+    """Log one series's style (static) and its samples (one column-wise send) to a recording.
+
+    Parameters
+    ----------
+    rec : rerun.RecordingStream
+        The recording (saving to ``out_path``).
+    s : Series
+        The series.
+    out_path : Path
+        The recording's file, for the error message.
+
+    Raises
+    ------
+    OutputError
+        If ``t_ns`` is not int64 of the values' shape.
+    """
     import rerun as rr
 
     t = np.asarray(s.t_ns)
@@ -394,13 +418,23 @@ def _send(rec: rr.RecordingStream, s: Series, out_path: Path) -> None:
     if t.dtype != np.int64 or t.shape != v.shape or t.ndim != 1:
         raise OutputError(f"t_ns ({t.dtype}, {t.shape}) must be int64 of the values' shape {v.shape}",
                           source=str(out_path), where=f"series {s.path}")
-    rec.log(s.path, rr.SeriesLines(colors=[s.color], names=[s.name], widths=[s.width],
-                                   interpolation_mode="StepAfter" if s.step else "Linear",
-                                   aggregation_policy="MinMax"),
-            static=True, strict=True)
-    if v.size:
-        rec.send_columns(s.path, indexes=[rr.TimeColumn(TIMELINE, timestamp=t.astype("datetime64[ns]"))],
-                         columns=rr.Scalars.columns(scalars=v), strict=True)
+    if s.points:
+        style: Any = rr.SeriesPoints(colors=[s.color], names=[s.name], markers="circle",
+                                     marker_sizes=[s.width])
+    else:
+        style = rr.SeriesLines(colors=[s.color], names=[s.name], widths=[s.width],
+                               interpolation_mode="StepAfter" if s.step else "Linear",
+                               aggregation_policy="MinMax")
+    rec.log(s.path, style, static=True, strict=True)
+    if not v.size:
+        return
+    if s.timeline == TIMELINE:
+        index = rr.TimeColumn(TIMELINE, timestamp=t.astype("datetime64[ns]"))
+    else:
+        index = rr.TimeColumn(s.timeline, sequence=t)
+        v = np.where(np.isfinite(v), v, np.nan)
+    rec.send_columns(s.path, indexes=[index], columns=rr.Scalars.columns(scalars=v), strict=True)
+
 
 
 def _send_body(rec: rr.RecordingStream, b: Body3D, out_path: Path) -> None:
@@ -468,7 +502,7 @@ def write_recording(out_path: Path, series: Sequence[Series], groups: Sequence[P
         if recording_name:
             rec.send_recording_name(recording_name)
         for s in series:
-            _send(rec, s, out_path)
+            send_series(rec, s, out_path)
         for b in bodies:
             _send_body(rec, b, out_path)
         try:
