@@ -58,6 +58,11 @@ def main() -> None:
         label = "1 thread" if threads == 1 else f"{min(os.cpu_count() or 1, 100)} threads"
         print(f"  batch of 100 ({label:10s}): {wall:6.2f} s -> {100 * DURATION / wall:8.0f} simulated s per "
               f"wall s in total, {DURATION / wall:6.1f} per run  [{int(out.diverged.sum())} diverged]")
+    keep = ["x", "y", "z", "u1", "u2", "u3", "saturated"]  # what a sweep scoring x, y, z reads
+    wall = best_of(lambda: simulate_quadrotor(setpoints, H0, batch, noise=noise, threads=1, signals=keep),
+                   repeat=2)
+    print(f"  batch of 100 (1 thread, {len(keep)} of 45 signals kept): {wall:6.2f} s -> "
+          f"{100 * DURATION / wall:8.0f} simulated s per wall s in total")
 
 
 if __name__ == "__main__":
