@@ -12,7 +12,11 @@ setpoints are sampled causally on the tick grid; then
   batch, and each run is scored with :func:`mcs_replay.metrics.closed_loop_metrics`
   exactly as ``replay`` scores it.
 
-Logs run in parallel over ``jobs`` worker processes. The result has one row
+Logs run in parallel over ``jobs`` worker processes, or on a Dask cluster
+(``cluster``: the settings of a log are then also split across the workers,
+and the client ships each log's selected signals, so the workers need not see
+the files); :mod:`mcs_replay.executor` is the one place that knows how. Either
+way the results are those of a run in this process. The result has one row
 per log × setting × axis, the mean, median and worst over the logs per setting
 and axis, and the best setting per metric.
 
@@ -26,6 +30,7 @@ setting with an infinite or NaN mean is never the best.
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import os
@@ -63,6 +68,7 @@ __all__ = [
     "aggregate_rows",
     "metric_table",
     "run_sweep_job",
+    "scored_signals",
     "sweep_log",
 ]
 
@@ -155,6 +161,8 @@ class SweepJob:
         ``--metric``: the ranking metric; None: :data:`DEFAULT_METRIC`.
     jobs : int or None
         Worker processes; None: one per CPU, at most one per log; 1: in this process.
+    cluster : str or None
+        A Dask scheduler's address (``tcp://HOST:PORT``): run on its workers instead (``jobs`` is ignored).
     table, summary, rrd : Path or None
         The per-log table (.csv or .parquet), the per-setting aggregates (same) and the Rerun recording.
     overlays : int
@@ -180,6 +188,7 @@ class SweepJob:
     time_unit: TimeUnit = TimeUnit.S
     metric: str | None = None
     jobs: int | None = 1
+    cluster: str | None = None
     table: Path | None = None
     summary: Path | None = None
     rrd: Path | None = None
@@ -239,7 +248,7 @@ class SweepReport:
 
 @dataclass(frozen=True)
 class _Task:
-    """What a worker needs for one log (everything picklable: the plant travels by name)."""
+    """What a worker needs for one log and some of its settings (all picklable: the plant travels by name)."""
 
     index: int
     log: Path
@@ -266,12 +275,18 @@ def _plant_axes(plant: Any, setpoint_mode: str) -> tuple[str, ...]:
     return plant.resolve_mode(setpoint_mode)[1]
 
 
-def _sample(job: SweepJob, log: Path, plant: Any) -> _Sampled:
-    from .grid import RateChoice, infer_rate, make_grid, sample_hold
+def _read(job: SweepJob, log: Path) -> Any:
     from .io.readers import read_signals
 
-    specs = [*job.setpoints, *job.measured]
-    data = read_signals(log, specs, time_column=job.time_column, time_unit=job.time_unit)
+    return read_signals(log, [*job.setpoints, *job.measured], time_column=job.time_column,
+                        time_unit=job.time_unit)
+
+
+def _sample(job: SweepJob, log: Path, plant: Any, data: Any = None) -> _Sampled:
+    from .grid import RateChoice, infer_rate, make_grid, sample_hold
+
+    if data is None:
+        data = _read(job, log)
     n_sp = len(job.setpoints)
     pairs = pair_signals(data.signals[:n_sp], data.signals[n_sp:])
     if plant is not None:
@@ -377,13 +392,15 @@ def _gains_text(given: dict[str, float], filter_name: str) -> str:
     return ", ".join(f"{k}={v:g}" for k, v in given.items()) + " + paper's"
 
 
-def sweep_log(task: _Task) -> tuple[list[dict[str, Any]], dict[str, Any], list[str]]:
-    """Evaluate every setting on one log (runs in a worker process; top level so that it pickles).
+def sweep_log(task: _Task, signals: Any = None) -> tuple[list[dict[str, Any]], dict[str, Any], list[str]]:
+    """Evaluate settings on one log (runs in a worker; top level so that it pickles).
 
     Parameters
     ----------
     task : _Task
         The log, the job, the settings and the gains.
+    signals : LogSignals, optional
+        The log's selected signals (read by the client); None: read them from ``task.log`` here.
 
     Returns
     -------
@@ -400,7 +417,7 @@ def sweep_log(task: _Task) -> tuple[list[dict[str, Any]], dict[str, Any], list[s
         warnings.simplefilter("always", McsReplayWarning)
         job = task.job
         plant = get_plant(job.plant) if job.plant else None
-        sampled = _sample(job, task.log, plant)
+        sampled = _sample(job, task.log, plant, signals)
         h0 = sampled.grid.h0
         if not task.checked:
             check_settings(task.settings, h0, [parse_grid_spec(t) if plant is None else
@@ -434,8 +451,27 @@ def _open_loop_rows(task: _Task, sampled: _Sampled) -> list[dict[str, Any]]:
     return rows
 
 
+def scored_signals(plant: Any, axes: Sequence[str]) -> set[str]:
+    """The signals a closed-loop score reads: each axis's response and command, and ``saturated``.
+
+    Parameters
+    ----------
+    plant : PlantDef
+        The plant.
+    axes : sequence of str
+        The setpoint axes.
+
+    Returns
+    -------
+    set of str
+        What to ask ``plant.simulate(..., signals=...)`` to keep (the rest is not stored: a batch of
+        100 quadrotor runs then writes 3 signals per tick instead of 45).
+    """
+    return {plant.response(a) for a in axes} | {plant.command(a) for a in axes} | {"saturated"}
+
+
 def _closed_loop_rows(task: _Task, plant: Any, sampled: _Sampled) -> list[dict[str, Any]]:
-    from .replay import score_batch
+    from .metrics import closed_loop_metrics
 
     job = task.job
     grid = sampled.grid
@@ -443,21 +479,24 @@ def _closed_loop_rows(task: _Task, plant: Any, sampled: _Sampled) -> list[dict[s
     try:
         batch = plant.simulate(sampled.setpoints, grid.h0, runs, mode=job.compare,
                                setpoint_mode=job.setpoint_mode or plant.modes[0], params=task.plant_params,
-                               noise=job.noise, t_ns=grid.t_ns)
+                               noise=job.noise, t_ns=grid.t_ns,
+                               signals=scored_signals(plant, list(sampled.setpoints)))
     except InputError as e:
         raise e.at(source=str(task.log)) from None
     t_s = (grid.t_ns - grid.t_ns[0]) / 1e9
-    scored = score_batch(batch, plant, sampled.setpoints, {}, t_s)
     names = [m.name for m in METRICS]
-    by_label = {s.label: (s, r) for s, r in zip(task.settings, runs, strict=True)}
     rows = []
-    for r in scored:
-        s, run = by_label[r["run"]]
-        given = list(run.gains)
-        rows.append({"log": str(task.log), "setting": s.label, "filter": s.filter.name, "axis": r["axis"],
-                     **_param_columns(s, run), "rate_hz": sampled.rate_hz, "n_ticks": len(grid),
-                     "mode": r["mode"], "gains": json.dumps(r["gains"], sort_keys=True),
-                     "gains_given": ",".join(given), **{k: r[k] for k in names}})
+    # scored as replay.score_batch scores a run (the same closed_loop_metrics), without its step table
+    for b, (s, run) in enumerate(zip(task.settings, runs, strict=True)):
+        sig = batch.run(b)
+        gains = json.dumps(plant.gains(run), sort_keys=True)
+        for axis, x in sampled.setpoints.items():
+            m = closed_loop_metrics(t_s, x, sig[plant.response(axis)], command=sig.get(plant.command(axis)),
+                                    command_limits=plant.command_limits, saturated=sig.get("saturated"))
+            rows.append({"log": str(task.log), "setting": s.label, "filter": s.filter.name, "axis": axis,
+                         **_param_columns(s, run), "rate_hz": sampled.rate_hz, "n_ticks": len(grid),
+                         "mode": batch.mode.value, "gains": gains, "gains_given": ",".join(run.gains),
+                         **{k: m[k] for k in names}})
     return rows
 
 
@@ -465,13 +504,19 @@ def _closed_loop_rows(task: _Task, plant: Any, sampled: _Sampled) -> list[dict[s
 # Aggregates and ranking
 # --------------------------------------------------------------------------------------------------
 
-def _summary(values: np.ndarray) -> tuple[float, float, float]:
-    """Mean, median and worst of one metric over the logs, NaN counting as +inf (module docstring)."""
+def _summaries(values: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per row, the mean, median and worst of one metric over the logs (the columns), NaN counting as +inf.
+
+    A row NaN on every log gives NaN (module docstring).
+    """
     v = np.asarray(values, dtype=np.float64)
-    if v.size == 0 or np.all(np.isnan(v)):
-        return (math.nan, math.nan, math.nan)
+    none = np.all(np.isnan(v), axis=1)
     v = np.where(np.isnan(v), np.inf, v)
-    return (float(np.mean(v)), float(np.median(v)), float(np.max(v)))
+    with np.errstate(invalid="ignore"):  # inf - inf in a median of infinities
+        mean, median, worst = np.mean(v, axis=1), np.median(v, axis=1), np.max(v, axis=1)
+    for a in (mean, median, worst):
+        a[none] = np.nan
+    return mean, median, worst
 
 
 def aggregate_rows(rows: Sequence[dict[str, Any]], metrics: Sequence[Metric]) -> list[dict[str, Any]]:
@@ -502,10 +547,20 @@ def aggregate_rows(rows: Sequence[dict[str, Any]], metrics: Sequence[Metric]) ->
         first = mine[0]
         agg = {k: v for k, v in first.items() if k not in names and k not in ("log", "n_ticks", "rate_hz")}
         agg["n_logs"] = len(mine)
-        for m in metrics:
-            mean, median, worst = _summary(np.array([r[m.name] for r in mine], dtype=np.float64))
-            agg[f"{m.name}_mean"], agg[f"{m.name}_median"], agg[f"{m.name}_worst"] = mean, median, worst
         out.append(agg)
+    # the groups of one size at once: a (groups, logs) array per metric, reduced along the logs
+    by_size: dict[int, list[int]] = {}
+    for g, mine in enumerate(groups.values()):
+        by_size.setdefault(len(mine), []).append(g)
+    members = list(groups.values())
+    for idx in by_size.values():
+        for m in metrics:
+            v = np.array([[r[m.name] for r in members[g]] for g in idx], dtype=np.float64)
+            mean, median, worst = _summaries(v)
+            for j, g in enumerate(idx):
+                out[g][f"{m.name}_mean"] = float(mean[j])
+                out[g][f"{m.name}_median"] = float(median[j])
+                out[g][f"{m.name}_worst"] = float(worst[j])
     return out
 
 
@@ -595,38 +650,40 @@ def _workers(job: SweepJob) -> int:
     return min(int(job.jobs), len(job.logs))
 
 
-def _pool(workers: int) -> Any:
-    import multiprocessing
-    import sys
-    from concurrent.futures import ProcessPoolExecutor
-
-    # Linux: fork -- the workers start with this process's modules (and compiled kernels) already loaded, and
-    # do not re-run the main module (``python -m mcs_replay`` has no ``__main__`` guard). Elsewhere: spawn.
-    method = "fork" if sys.platform.startswith("linux") else "spawn"
-    return ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context(method))
+_MIN_CHUNK = 16
+"""On a cluster, a log's settings are split in pieces of at least this many (each piece is one batch)."""
 
 
-def _evaluate(tasks: Sequence[_Task], workers: int, on_done: Callable[[int], None]) -> list[Any]:
-    results: list[Any] = [None] * len(tasks)
-    if workers <= 1:
-        for t in tasks:
-            results[t.index] = sweep_log(t)
-            on_done(t.index)
-        return results
-    from concurrent.futures import FIRST_EXCEPTION, wait
+def _tasks(job: SweepJob, settings: tuple[Setting, ...], gains: dict[str, float], params: Any, checked: bool,
+           executor: Any, progress: Progress) -> list[tuple[_Task, Any]]:
+    """The pieces of work: one per log locally; on a cluster with the log's signals, its settings split."""
+    from .executor import DaskExecutor
 
-    pool = _pool(workers)
-    try:
-        futures = {pool.submit(sweep_log, t): t.index for t in tasks}
-        pending = set(futures)
-        while pending:
-            done, pending = wait(pending, return_when=FIRST_EXCEPTION)
-            for f in done:
-                results[futures[f]] = f.result()  # re-raises a worker's error here
-                on_done(futures[f])
-    finally:
-        pool.shutdown(wait=True, cancel_futures=True)
-    return results
+    if not isinstance(executor, DaskExecutor):
+        return [(_Task(i, Path(p), job, settings, gains, params, checked), None)
+                for i, p in enumerate(job.logs)]
+    pieces = max(1, min(math.ceil(2 * executor.workers / len(job.logs)), len(settings) // _MIN_CHUNK))
+    bounds = np.linspace(0, len(settings), pieces + 1).round().astype(int)
+    tasks = []
+    for i, p in enumerate(job.logs):
+        progress.stage(f"reading {p}")
+        data = executor.share(_read(job, Path(p)))
+        tasks += [(_Task(i, Path(p), job, settings[a:b], gains, params, checked), data)
+                  for a, b in itertools.pairwise(bounds) if b > a]
+    return tasks
+
+
+def _evaluate(tasks: Sequence[tuple[_Task, Any]], executor: Any, n_logs: int,
+              on_done: Callable[[int], None]) -> list[Any]:
+    """Every task's result, merged per log in the logs' order (rows in setting order, notes in task order)."""
+    results = executor.map(sweep_log, tasks, lambda i: on_done(len(tasks[i][0].settings)))
+    merged: list[Any] = [None] * n_logs
+    for (t, _), (rows, info, notes) in zip(tasks, results, strict=True):
+        if merged[t.index] is None:
+            merged[t.index] = ([], info, [])
+        merged[t.index][0].extend(rows)
+        merged[t.index][2].extend(n for n in notes if n not in merged[t.index][2])
+    return merged
 
 
 def _emit(notes: Sequence[str], seen: set[str]) -> None:
@@ -707,17 +764,21 @@ def run_sweep_job(job: SweepJob, progress: Progress | None = None) -> SweepRepor
                                 where=f"run {g.text!r}")
         for run in _runs(plant, settings, gains):
             plant.gains(run)  # an unknown gain or a bad value fails here, naming the run
-    progress.info(f"{len(settings)} setting{'s' if len(settings) > 1 else ''} × {len(job.logs)} "
-                  f"log{'s' if len(job.logs) > 1 else ''}"
-                  + (f", {plant.name} closed loop" if plant is not None else ", open loop")
-                  + (f", {workers} worker processes" if workers > 1 else ""))
-    progress.stage("evaluating")
-    start = getattr(progress, "start", None)
-    advance = getattr(progress, "advance", None)
-    if start is not None:
-        start(len(settings) * len(job.logs))
-    tasks = [_Task(i, Path(p), job, settings, gains, params, checked) for i, p in enumerate(job.logs)]
-    results = _evaluate(tasks, workers, lambda _i: advance(len(settings)) if advance is not None else None)
+    from .executor import make_executor
+
+    with make_executor(workers, job.cluster) as executor:
+        progress.info(f"{len(settings)} setting{'s' if len(settings) > 1 else ''} × {len(job.logs)} "
+                      f"log{'s' if len(job.logs) > 1 else ''}"
+                      + (f", {plant.name} closed loop" if plant is not None else ", open loop")
+                      + (f", {executor.description}" if executor.workers > 1 or job.cluster else ""))
+        tasks = _tasks(job, settings, gains, params, checked, executor, progress)
+        progress.stage("evaluating")
+        start = getattr(progress, "start", None)
+        advance = getattr(progress, "advance", None)
+        if start is not None:
+            start(len(settings) * len(job.logs))
+        results = _evaluate(tasks, executor, len(job.logs),
+                            lambda n: advance(n) if advance is not None else None)
     seen: set[str] = set()
     rows: list[dict[str, Any]] = []
     logs = []
@@ -843,7 +904,7 @@ def _write_rrd(job: SweepJob, report: SweepReport, grids: Sequence[GridSpec], pl
     import rerun.blueprint as rrb
 
     from .io.atomic import atomic_output
-    from .io.rerun_writer import MEASURED_COLOR, SETPOINT_COLOR, TIMELINE, robust_range
+    from .io.rerun_writer import MEASURED_COLOR, SETPOINT_COLOR, TIMELINE, Series, robust_range, send_series
 
     esc = rr.escape_entity_path_part
     metrics = [m for m in report.metrics if m.lower_is_better is not None]
@@ -851,32 +912,15 @@ def _write_rrd(job: SweepJob, report: SweepReport, grids: Sequence[GridSpec], pl
     agg = {(a["setting"], a["axis"]): a for a in report.aggregates}
     axes = list(dict.fromkeys(a["axis"] for a in report.aggregates))
     n_logs = len(report.logs)
-    sends: list[Callable[[Any], None]] = []
+    series: list[Series] = []
     tabs = []
     first_timeline = None
     grid_names = _grid_names(grids)
 
-    def line(path: str, name: str, color: tuple[int, int, int], width: float = 2.0,
-             step: bool = False) -> None:
-        def send(rec: Any) -> None:
-            rec.log(path, rr.SeriesLines(colors=[color], names=[name], widths=[width],
-                                         interpolation_mode="StepAfter" if step else "Linear"), static=True)
-        sends.append(send)
-
-    def points(path: str, name: str, color: tuple[int, int, int]) -> None:
-        sends.append(lambda rec: rec.log(path, rr.SeriesPoints(colors=[color], names=[name], markers="circle",
-                                                               marker_sizes=[3.0]), static=True))
-
-    def seq(path: str, timeline: str, idx: np.ndarray, values: np.ndarray) -> None:
-        v = np.where(np.isfinite(values), values, np.nan).astype(np.float64)
-        sends.append(lambda rec: rec.send_columns(path, indexes=[rr.TimeColumn(timeline, sequence=idx)],
-                                                  columns=rr.Scalars.columns(scalars=v)))
-
-    def timed(path: str, t_ns: np.ndarray, values: np.ndarray) -> None:
-        v = np.ascontiguousarray(values, dtype=np.float64)
-        sends.append(lambda rec: rec.send_columns(
-            path, indexes=[rr.TimeColumn(TIMELINE, timestamp=np.asarray(t_ns).astype("datetime64[ns]"))],
-            columns=rr.Scalars.columns(scalars=v)))
+    def timed(path: str, name: str, color: tuple[int, int, int], t_ns: np.ndarray, values: np.ndarray,
+              width: float = 2.0, step: bool = False) -> None:
+        series.append(Series(path, name, np.asarray(t_ns, dtype=np.int64), np.asarray(values, np.float64),
+                             color, width, step))
 
     def view(title: str, paths: Sequence[str], y_range: tuple[float, float] | None = None,
              legend: bool | None = None) -> Any:
@@ -905,8 +949,8 @@ def _write_rrd(job: SweepJob, report: SweepReport, grids: Sequence[GridSpec], pl
                 keys = [keys[round(i)] for i in np.linspace(0, len(keys) - 1, _MAX_GROUPS)]
             value_path = f"{root}/value"
             numeric = [float(v) if isinstance(v, (int, float)) else math.nan for v in ax.values]
-            points(value_path, ax.key, (110, 110, 110))
-            seq(value_path, timeline, np.arange(len(ax.values)), np.array(numeric))
+            series.append(Series(value_path, ax.key, np.arange(len(ax.values), dtype=np.int64),
+                                 np.array(numeric), (110, 110, 110), 3.0, timeline=timeline, points=True))
             over = f"; metrics: mean over the {n_logs} logs" if n_logs > 1 else ""
             panels = [view(f"{ax.key} at each index of the {ax.key} timeline{over}", [value_path])]
             for mi, m in enumerate(metrics):
@@ -921,8 +965,8 @@ def _write_rrd(job: SweepJob, report: SweepReport, grids: Sequence[GridSpec], pl
                         vals = np.array([agg[(s.label, axis)][f"{m.name}_mean"] for s in members])
                         name = " ".join(t for t in (glabel, axis if len(axes) > 1 else "") if t) or m.name
                         path = f"{root}/{esc(m.name)}/{esc(glabel or 'all')}/{esc(axis)}"
-                        line(path, name, color, 2.0)
-                        seq(path, timeline, idx, vals)
+                        series.append(Series(path, name, idx, vals.astype(np.float64), color, 2.0,
+                                             timeline=timeline))
                         paths.append(path)
                 unit = f" [{m.unit}]" if m.unit and m.unit != "-" else ""
                 # one legend (the first metric's): the colors mean the same in every panel
@@ -944,24 +988,20 @@ def _write_rrd(job: SweepJob, report: SweepReport, grids: Sequence[GridSpec], pl
             base = f"responses/{esc(lname)}/{esc(axis)}"
             sp = sampled.pairs[axis].setpoint
             paths = [f"{base}/setpoint"]
-            line(paths[0], "setpoint", SETPOINT_COLOR, 1.5, step=True)
-            timed(paths[0], sp.t_ns, sp.values)
+            timed(paths[0], "setpoint", SETPOINT_COLOR, sp.t_ns, sp.values, 1.5, step=True)
             if sampled.pairs[axis].measured is not None:
                 mm = sampled.pairs[axis].measured
                 paths.append(f"{base}/recorded")
-                line(paths[-1], "recorded", MEASURED_COLOR, 1.5)
-                timed(paths[-1], mm.t_ns, mm.values)
+                timed(paths[-1], "recorded", MEASURED_COLOR, mm.t_ns, mm.values, 1.5)
             second, second_values = [], []
             key2 = "rate" if plant is None else "command"
             for i, (label, per_axis) in enumerate(resp.items()):
                 color = _PAPER_COLOR if label.startswith("paper") else _COLORS[i % len(_COLORS)]
                 p1 = f"{base}/{esc(label)}/response"
-                line(p1, label, color, 2.0)
-                timed(p1, t, per_axis[axis]["response"])
+                timed(p1, label, color, t, per_axis[axis]["response"])
                 paths.append(p1)
                 p2 = f"{base}/{esc(label)}/{key2}"
-                line(p2, label, color, 1.5)
-                timed(p2, t, per_axis[axis][key2])
+                timed(p2, label, color, t, per_axis[axis][key2], 1.5)
                 second.append(p2)
                 second_values.append(per_axis[axis][key2])
             what = "q" if plant is None else f"simulated {plant.response(axis)}"
@@ -990,8 +1030,8 @@ def _write_rrd(job: SweepJob, report: SweepReport, grids: Sequence[GridSpec], pl
                 raise OutputError(f"cannot write the Rerun recording: {e}", source=str(job.rrd)) from None
             rec.send_recording_name(f"sweep of {len(report.settings)} settings over {n_logs} logs")
             rec.log(_NOTE_PATH, rr.TextDocument(note), static=True)
-            for send in sends:
-                send(rec)
+            for s in series:
+                send_series(rec, s, job.rrd)
             rec.flush()
         finally:
             rec.disconnect()
