@@ -52,7 +52,7 @@ import numpy as np
 
 from .exceptions import InputError, McsReplayError, SpecError
 from .grid import make_grid, sample_hold
-from .io import TimeUnit
+from .io import TimeSource, TimeUnit
 from .run import NullProgress, Progress
 from .signals import SignalSpec
 
@@ -467,6 +467,8 @@ class FitJob:
         CSV only.
     time_unit : TimeUnit
         CSV only.
+    time_source : TimeSource
+        MCAP only: stamp samples with the log_time (default) or the messages' header stamps.
     out : Path or None
         The parameter file (TOML) to write.
     """
@@ -483,6 +485,7 @@ class FitJob:
     segment_s: float = SEGMENT_S
     time_column: str | None = None
     time_unit: TimeUnit = TimeUnit.S
+    time_source: TimeSource = TimeSource.LOG
     out: Path | None = None
 
 
@@ -527,7 +530,7 @@ def run_fit_job(job: FitJob, *, progress: Progress | None = None) -> FitResult:
             raise OutputError("the parameter file must end in .toml", source=str(job.out))
     progress.stage(f"reading {job.log}")
     log = read_signals(job.log, [job.measured, job.command], time_column=job.time_column,
-                       time_unit=job.time_unit)
+                       time_unit=job.time_unit, time_source=job.time_source)
     measured, command = log.signals
     rate = float(job.rate_hz) if job.rate_hz is not None else plant.rate_hz
     try:

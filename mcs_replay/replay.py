@@ -19,7 +19,7 @@ import numpy as np
 
 from .exceptions import InputError, McsReplayError, SpecError
 from .grid import make_grid, sample_hold
-from .io import TimeUnit
+from .io import TimeSource, TimeUnit
 from .run import NullProgress, Progress, pair_signals
 from .signals import SignalSpec
 from .sim import CompareMode, Noise, Run, SimBatch
@@ -59,6 +59,8 @@ class ReplayJob:
         CSV only.
     time_unit : TimeUnit
         CSV only.
+    time_source : TimeSource
+        MCAP only: stamp samples with the log_time (default) or the messages' header stamps.
     out, rrd, table : Path or None
         The MCAP, Rerun and CSV outputs.
     """
@@ -77,6 +79,7 @@ class ReplayJob:
     end_s: float | None = None
     time_column: str | None = None
     time_unit: TimeUnit = TimeUnit.S
+    time_source: TimeSource = TimeSource.LOG
     out: Path | None = None
     rrd: Path | None = None
     table: Path | None = None
@@ -288,7 +291,8 @@ def run_replay_job(job: ReplayJob, *, command_line: Sequence[str] = (),
     _check_outputs(job)
     progress.stage(f"reading {job.log}")
     specs = [*job.setpoints, *job.measured]
-    log = read_signals(job.log, specs, time_column=job.time_column, time_unit=job.time_unit)
+    log = read_signals(job.log, specs, time_column=job.time_column, time_unit=job.time_unit,
+                       time_source=job.time_source)
     n_sp = len(job.setpoints)
     named = plant.name_setpoints(pair_signals(log.signals[:n_sp], log.signals[n_sp:]), setpoint_mode)
     rate = float(job.rate_hz) if job.rate_hz is not None else plant.rate_hz

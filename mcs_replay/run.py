@@ -13,7 +13,7 @@ from typing import Protocol
 
 from . import __version__
 from .exceptions import InputError, OutputError, SelectorError
-from .io import LogFormat, LogSignals, TimeUnit
+from .io import LogFormat, LogSignals, TimeSource, TimeUnit
 from .pipeline import PipelineResult, run_pipeline
 from .signals import Signal, SignalPair, SignalSpec
 from .spec import FilterSpec
@@ -85,6 +85,8 @@ class FilterJob:
         CSV only.
     time_unit : TimeUnit
         CSV only.
+    time_source : TimeSource
+        MCAP only: stamp samples with the log_time (default) or the messages' header stamps.
     out : Path or None
         ``-o``: ``.mcap`` or ``.csv``.
     rrd : Path or None
@@ -100,6 +102,7 @@ class FilterJob:
     end_s: float | None = None
     time_column: str | None = None
     time_unit: TimeUnit = TimeUnit.S
+    time_source: TimeSource = TimeSource.LOG
     out: Path | None = None
     rrd: Path | None = None
 
@@ -198,7 +201,8 @@ def run_filter_job(job: FilterJob, *, command_line: Sequence[str] = (),
     _check_outputs(job)
     say(f"reading {job.log}")
     specs = [*job.setpoints, *job.measured]
-    log = read_signals(job.log, specs, time_column=job.time_column, time_unit=job.time_unit)
+    log = read_signals(job.log, specs, time_column=job.time_column, time_unit=job.time_unit,
+                       time_source=job.time_source)
     n_sp = len(job.setpoints)
     pairs = pair_signals(log.signals[:n_sp], log.signals[n_sp:])
     say("filtering")
@@ -244,4 +248,5 @@ def _write_out(job: FilterJob, log: LogSignals, result: PipelineResult,
             write_augmented_mcap(
                 tmp, result, input_path=job.log if log.format is LogFormat.MCAP else None,
                 command_line=list(command_line), version=__version__,
-                extra_metadata={"input": str(job.log), "input_format": log.format.value})
+                extra_metadata={"input": str(job.log), "input_format": log.format.value,
+                                "time_source": job.time_source.value})

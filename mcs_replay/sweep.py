@@ -47,7 +47,7 @@ from .grids import (
     parse_grid_spec,
     parse_run_grid_spec,
 )
-from .io import TimeUnit
+from .io import TimeSource, TimeUnit
 from .metrics import METRICS, Metric
 from .run import NullProgress, Progress, pair_signals
 from .signals import SignalSpec
@@ -151,6 +151,8 @@ class SweepJob:
         CSV only.
     time_unit : TimeUnit
         CSV only.
+    time_source : TimeSource
+        MCAP only: stamp samples with the log_time (default) or the messages' header stamps.
     metric : str or None
         ``--metric``: the ranking metric; None: :data:`DEFAULT_METRIC`.
     jobs : int or None
@@ -178,6 +180,7 @@ class SweepJob:
     end_s: float | None = None
     time_column: str | None = None
     time_unit: TimeUnit = TimeUnit.S
+    time_source: TimeSource = TimeSource.LOG
     metric: str | None = None
     jobs: int | None = 1
     table: Path | None = None
@@ -271,7 +274,8 @@ def _sample(job: SweepJob, log: Path, plant: Any) -> _Sampled:
     from .io.readers import read_signals
 
     specs = [*job.setpoints, *job.measured]
-    data = read_signals(log, specs, time_column=job.time_column, time_unit=job.time_unit)
+    data = read_signals(log, specs, time_column=job.time_column, time_unit=job.time_unit,
+                        time_source=job.time_source)
     n_sp = len(job.setpoints)
     pairs = pair_signals(data.signals[:n_sp], data.signals[n_sp:])
     if plant is not None:

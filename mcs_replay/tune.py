@@ -44,7 +44,7 @@ import numpy as np
 
 from .exceptions import InputError, McsReplayError, SpecError
 from .grid import make_grid, sample_hold
-from .io import TimeUnit
+from .io import TimeSource, TimeUnit
 from .run import NullProgress, Progress, pair_signals
 from .signals import SignalSpec
 from .sim import CompareMode, Noise, Run
@@ -295,6 +295,8 @@ class TuneJob:
         CSV only.
     time_unit : TimeUnit
         CSV only.
+    time_source : TimeSource
+        MCAP only: stamp samples with the log_time (default) or the messages' header stamps.
     json_out : Path or None
         Where to write the result and its history as JSON.
     """
@@ -319,6 +321,7 @@ class TuneJob:
     end_s: float | None = None
     time_column: str | None = None
     time_unit: TimeUnit = TimeUnit.S
+    time_source: TimeSource = TimeSource.LOG
     json_out: Path | None = None
 
 
@@ -420,7 +423,7 @@ def _read_log(path: Path, job: TuneJob, plant: Any, axes: tuple[str, ...], setpo
     from .io.readers import read_signals
 
     log = read_signals(path, [*job.setpoints, *job.measured], time_column=job.time_column,
-                       time_unit=job.time_unit)
+                       time_unit=job.time_unit, time_source=job.time_source)
     n_sp = len(job.setpoints)
     named = plant.name_setpoints(pair_signals(log.signals[:n_sp], log.signals[n_sp:]), setpoint_mode)
     try:

@@ -7,10 +7,10 @@ from typing import Annotated, Any
 
 import typer
 
-from ..io import TimeUnit
+from ..io import TimeSource, TimeUnit
 
 __all__ = ["FilterOpt", "MeasuredOpt", "ProgressBar", "RateOpt", "SetpointOpt", "Stages", "TimeColumnOpt",
-           "TimeUnitOpt",
+           "TimeSourceOpt", "TimeUnitOpt",
            "console", "err", "fmt"]
 
 
@@ -170,5 +170,8 @@ RateOpt = Annotated[float | None, typer.Option(
 TimeColumnOpt = Annotated[str | None, typer.Option(
     "--time-column", help="CSV: the time column (default: t, time or timestamp).")]
 TimeUnitOpt = Annotated[TimeUnit, typer.Option("--time-unit", help="CSV: the time column's unit.")]
+TimeSourceOpt = Annotated[TimeSource, typer.Option(
+    "--time-source", help="MCAP: time each sample by the record's log_time, or by the message's own "
+    "header stamp (ROS 2 header.stamp, protobuf timestamp).")]
 
 

@@ -8,9 +8,19 @@ from typing import Annotated, Any
 
 import typer
 
-from ..io import TimeUnit
+from ..io import TimeSource, TimeUnit
 from .app import State, app
-from .common import FilterOpt, MeasuredOpt, RateOpt, SetpointOpt, Stages, TimeColumnOpt, TimeUnitOpt, console
+from .common import (
+    FilterOpt,
+    MeasuredOpt,
+    RateOpt,
+    SetpointOpt,
+    Stages,
+    TimeColumnOpt,
+    TimeSourceOpt,
+    TimeUnitOpt,
+    console,
+)
 
 
 def _filter_summary_rows(result: Any) -> list[tuple[str, str, str, str, str]]:
@@ -94,6 +104,10 @@ def _print_info(data: dict) -> None:
         fields = ch.get("fields") or []
         if fields:
             out.print("  " + "  ".join(fields), markup=False, highlight=False)
+        quats = ch.get("quaternions") or []
+        if quats:
+            out.print("  quaternions, for roll()/pitch()/yaw(): " + "  ".join(quats), markup=False,
+                      highlight=False)
         for note in ch.get("notes") or []:
             out.print(f"  ({ch.get('topic')}: {note})", markup=False, highlight=False)
 
@@ -114,6 +128,7 @@ def filter_(
     rrd: Annotated[Path | None, typer.Option("--rrd", help="A Rerun recording to write.")] = None,
     time_column: TimeColumnOpt = None,
     time_unit: TimeUnitOpt = TimeUnit.S,
+    time_source: TimeSourceOpt = TimeSource.LOG,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress on stderr.")] = False,
 ) -> None:
     """Sample setpoints causally onto the control grid and run reference generators on them.
@@ -132,7 +147,7 @@ def filter_(
         log=log, setpoints=[parse_signal_spec(s) for s in setpoint],
         measured=[parse_signal_spec(m) for m in measured or []],
         filters=parse_filter_specs(filters), rate_hz=rate, start_s=start, end_s=end,
-        time_column=time_column, time_unit=time_unit, out=out, rrd=rrd)
+        time_column=time_column, time_unit=time_unit, time_source=time_source, out=out, rrd=rrd)
     stages = Stages(quiet)
     try:
         report = run_filter_job(job, command_line=["mcs-replay", *State.argv], progress=stages)

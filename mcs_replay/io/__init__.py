@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:  # the CLI imports this module at start-up: keep numpy out of it
     from ..signals import Signal
 
-__all__ = ["LogFormat", "LogSignals", "TimeUnit"]
+__all__ = ["LogFormat", "LogSignals", "TimeSource", "TimeUnit"]
 
 
 class LogFormat(StrEnum):
@@ -21,6 +21,15 @@ class LogFormat(StrEnum):
 
     CSV = "csv"
     MCAP = "mcap"
+
+
+class TimeSource(StrEnum):
+    """Which clock an MCAP message's samples are stamped with."""
+
+    LOG = "log"
+    """The MCAP record's log_time (when the recorder wrote the message)."""
+    HEADER = "header"
+    """The message's own stamp: ROS 2 ``header.stamp``, protobuf (Foxglove) ``timestamp``."""
 
 
 class TimeUnit(StrEnum):

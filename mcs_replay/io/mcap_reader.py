@@ -1,4 +1,4 @@
-"""Read JSON-encoded MCAP: selected signals out of messages, and a description of the log.
+"""Read MCAP (JSON, ROS 2 CDR, protobuf): selected signals out of messages, and a description of the log.
 
 One streaming pass per call. Top-level records come from
 :class:`mcap.stream_reader.StreamReader` (``validate_crcs=True``, ``emit_chunks=True``,
@@ -15,8 +15,8 @@ from __future__ import annotations
 
 import contextlib
 import gc
-import json
 import math
+import operator
 import struct
 import zlib
 from array import array
@@ -29,14 +29,26 @@ from typing import Any
 import numpy as np
 
 from ..exceptions import InputError, McsReplayError, SelectorError
+from ..orientation import apply_transform, quaternion_from_value
 from ..signals import Signal, SignalSpec
-from . import LogFormat, LogSignals
+from . import LogFormat, LogSignals, TimeSource
+from .decode import (
+    ChannelDecoder,
+    Decoders,
+    UndecodableChannel,
+    header_stamp_ns,
+    is_json_constant,
+    one_line,
+)
 from .message_path import (
     Accessor,
     extract,
+    field_names,
     format_message_path,
     matching_topics,
+    numeric_hint,
     numeric_paths,
+    orientation_paths,
     parse_accessors,
     parse_message_path,
 )
@@ -56,6 +68,7 @@ MESSAGE_DATA_OFFSET = 31
 """Where a message's data starts inside its record (opcode, length, channel, sequence, two times)."""
 
 _INT64_MAX = (1 << 63) - 1
+_INT64_MIN = -(1 << 63)
 _NO_TIME = 1 << 64  # above every uint64 log time
 _MISSING = object()
 _MAX_CHUNK = 4 << 30  # uncompressed bytes of one chunk (mcap's own default record size limit)
@@ -287,51 +300,12 @@ def iter_mcap(path: Path, *, source: str | None = None) -> Iterator[tuple]:
 
 
 # ---------------------------------------------------------------------------------------------
-# JSON decoding
-
-
-class _Constant:
-    """What a ``NaN``/``Infinity``/``-Infinity`` token decodes to: not a number we accept."""
-
-    __slots__ = ("token",)
-
-    def __init__(self, token: str):
-        self.token = token
-
-    def __repr__(self) -> str:
-        return self.token
-
-
-_DECODER = json.JSONDecoder(parse_constant=_Constant)
-_SCAN = _DECODER.scan_once
-
-
-def decode_json(data: bytes) -> Any:
-    """Decode one JSON message; ``NaN``/``Infinity`` tokens (not JSON) decode to a marker, not a float.
-
-    Parameters
-    ----------
-    data : bytes
-        The message data, UTF-8 JSON.
-
-    Raises
-    ------
-    ValueError
-        If it is not UTF-8 or not JSON (``UnicodeDecodeError``, ``json.JSONDecodeError``).
-    """
-    text = data.decode("utf-8") if isinstance(data, bytes | bytearray) else bytes(data).decode("utf-8")
-    try:  # the scanner alone (what JSONDecoder.decode calls), without the whitespace regexes
-        obj, end = _SCAN(text, 0)
-    except StopIteration:
-        return _DECODER.decode(text)  # leading whitespace, or an error: decode() says which
-    if end != len(text) and text[end:].strip():
-        return _DECODER.decode(text)  # raises "Extra data"
-    return obj
+# decoded values
 
 
 def _describe(value: Any) -> str:
-    if isinstance(value, _Constant):
-        return f"{value.token} (not a JSON number)"
+    if is_json_constant(value):
+        return f"{value!r} (not a JSON number)"
     if value is None:
         return "null"
     if isinstance(value, str):
@@ -343,14 +317,37 @@ def _describe(value: Any) -> str:
         return f"an array of {len(value)}"
     if isinstance(value, float):
         return f"{value!r} (not finite)"
+    if isinstance(value, bytes | bytearray):
+        return f"an array of {len(value)} bytes"
+    if isinstance(value, Sequence) and not isinstance(value, str):
+        return f"an array of {len(value)}"
+    if field_names(value) is not None:
+        return f"an object ({type(value).__name__})"
     return f"a {type(value).__name__}"
+
+
+def _is_structure(value: Any) -> bool:
+    """An object, message or array: a selector that stops here should go further in."""
+    return isinstance(value, dict | list | bytes | bytearray) or field_names(value) is not None or (
+        isinstance(value, Sequence) and not isinstance(value, str))
+
+
+def _as_number(value: Any) -> float | None:
+    """A finite float from an int, float or bool (or a numpy scalar); None for anything else."""
+    if isinstance(value, bool | int | float) or type(value).__module__ == "numpy":
+        try:
+            x = float(value)
+        except (TypeError, ValueError, OverflowError):
+            return None
+        return x if math.isfinite(x) else None
+    return None
 
 
 # ---------------------------------------------------------------------------------------------
 # read_mcap_signals
 
 
-@dataclass
+@dataclass(eq=False)
 class _Candidate:
     """One (spec, topic) pair the selector may mean; values kept until the topic is decided."""
 
@@ -359,32 +356,54 @@ class _Candidate:
     parse_error: SelectorError | None = None
     channels: list[Any] = field(default_factory=list)
     t: array = field(default_factory=lambda: array("q"))
-    v: array = field(default_factory=lambda: array("d"))
+    v: array = field(default_factory=lambda: array("d"))  # one number per message, or w, x, y, z
     error: tuple[str, int, int, bool] | None = None  # (message, index on topic, log_time, selector problem)
     unsorted: int = 0
+    quaternion: bool = False  # roll()/pitch()/yaw(): the field is a quaternion, four numbers a message
+    getter: Any = None  # the fast walk of typed (ROS 2, protobuf) messages
 
 
-def _encoding_problem(channel: Any, schemas: dict[int, Any]) -> str | None:
-    if channel.message_encoding != "json":
-        return (f"channel {channel.id} ({channel.topic}) has message encoding "
-                f"{channel.message_encoding!r}; only 'json' channels can be read (ROS 2/CDR, protobuf ... "
-                "are not supported)")
-    if channel.schema_id != 0:
-        schema = schemas.get(channel.schema_id)
-        if schema is not None and schema.encoding not in ("jsonschema", ""):
-            return (f"channel {channel.id} ({channel.topic}) is 'json' but its schema {schema.name!r} has "
-                    f"encoding {schema.encoding!r} (expected 'jsonschema' or none)")
-    return None
+@dataclass(eq=False)
+class _Feed:
+    """One watched channel: its decoder and the candidates its messages feed."""
+
+    topic: str
+    decoder: ChannelDecoder
+    targets: list[_Candidate] = field(default_factory=list)
+    checked: bool = False  # a first message went through the strict walk (typed messages)
 
 
-def read_mcap_signals(path: Path, specs: Sequence[SignalSpec]) -> LogSignals:
-    """Read the signals named by ``specs`` from a JSON-encoded MCAP file, in one streaming pass.
+def _typed_getter(accessors: tuple[Accessor, ...]) -> Any:
+    """A fast walk of a typed message: attributes for names, ``[i]`` for indices.
 
-    Only messages on the channels a selector names are decoded (``json.loads`` of
-    their data). Each sample is the number at the selector's path, times the
-    spec's scale, stamped with the message's log time. JSON ``true``/``false``
-    read as 1/0. If the messages of a signal are out of log-time order in the
-    file they are sorted (stably) by log time and a note says so.
+    Only used once a first message has been walked strictly (names checked against
+    the schema's fields), since ``getattr`` would also find class attributes.
+    """
+    if all(type(a) is str for a in accessors):
+        return operator.attrgetter(".".join(accessors)) if accessors else (lambda m: m)
+
+    def walk(msg: Any) -> Any:
+        for a in accessors:
+            msg = getattr(msg, a) if type(a) is str else msg[a]
+        return msg
+
+    return walk
+
+
+def read_mcap_signals(path: Path, specs: Sequence[SignalSpec], *,
+                      time_source: TimeSource = TimeSource.LOG) -> LogSignals:
+    """Read the signals named by ``specs`` from an MCAP file, in one streaming pass.
+
+    Only messages on the channels a selector names are decoded: JSON (``json``
+    channels), ROS 2 (``cdr`` with a ``ros2msg`` schema, by ``mcap-ros2-support``)
+    and protobuf (``protobuf`` with a FileDescriptorSet schema, by
+    ``mcap-protobuf-support``). Each sample is the number at the selector's path
+    -- after the spec's transform, if any: ``roll``/``pitch``/``yaw`` of a
+    quaternion (an object with numeric x, y, z, w, or a JSON array w, x, y, z),
+    ``unwrap`` of an angle -- times the spec's scale, stamped with the message's
+    log time (or its header stamp, see ``time_source``). Booleans read as 1/0.
+    If the messages of a signal are out of time order in the file they are
+    sorted (stably) by time and a note says so.
 
     Parameters
     ----------
@@ -393,29 +412,38 @@ def read_mcap_signals(path: Path, specs: Sequence[SignalSpec]) -> LogSignals:
     specs : sequence of SignalSpec
         The signals; selectors are message paths (``/joy.axes[1]``), see
         :mod:`mcs_replay.io.message_path`.
+    time_source : TimeSource
+        ``LOG``: each sample at its message's MCAP log_time. ``HEADER``: at the
+        message's own stamp (``header.stamp`` of ROS 2, ``timestamp`` of protobuf
+        Foxglove messages; see :func:`mcs_replay.io.decode.header_stamp_ns`).
 
     Returns
     -------
     LogSignals
-        One Signal per spec in order (``t_ns`` int64 ns on the log's clock,
-        ``values`` float64 in the spec's unit after scaling, ``source``
-        ``FILE:SELECTOR``); ``start_ns``/``end_ns`` are the smallest and largest
-        log time of any message in the file.
+        One Signal per spec in order (``t_ns`` int64 ns on the chosen clock,
+        ``values`` float64 in the spec's unit after transform and scaling, ``source``
+        ``FILE:SELECTOR``). With ``LOG``, ``start_ns``/``end_ns`` are the smallest and
+        largest log time of any message in the file; with ``HEADER``, the smallest and
+        largest stamp of the selected messages.
 
     Raises
     ------
     SelectorError
         If a selector is malformed, names a topic not in the file (the message
-        lists the topics that are), or a path that a message does not have.
+        lists the topics that are), a path that a message does not have or that is
+        not a number (the message lists the numeric fields there are), or a field
+        that a transform needs to be a quaternion and is not.
     InputError
         If the file is not a readable MCAP (truncated, corrupt, CRC mismatch: the
-        message names the byte offset), has no message, a selected channel is not
-        JSON, or a selected value is not a finite number (the message names the
-        message: index on its topic, topic, log time).
+        message names the byte offset), has no message, a selected channel cannot
+        be decoded (its encoding is not supported or its schema does not parse:
+        the message names the channel and the encoding), a selected value is not
+        a finite number, or, with ``HEADER``, a message has no stamp (the message
+        names the message: index on its topic, topic, log time).
     """
     path = Path(path)
     src = str(path)
-    col = _Collector(list(specs), src)
+    col = _Collector(list(specs), src, TimeSource(time_source))
     watch = col.watch  # filled in place as channels appear
     n_msgs, t_min, t_max = 0, _NO_TIME, -1
     with paused_gc():
@@ -429,9 +457,9 @@ def read_mcap_signals(path: Path, specs: Sequence[SignalSpec]) -> LogSignals:
                     t_max = lt
                     if lt > _INT64_MAX:
                         col.too_late(ev[1], lt, n_msgs - 1)
-                targets = watch.get(ev[1])
-                if targets is not None:
-                    col.message(ev[1], lt, ev[3], ev[4], ev[5], targets)
+                feed = watch.get(ev[1])
+                if feed is not None:
+                    col.message(lt, ev[3], ev[4], ev[5], feed)
             else:
                 col.record(ev[1])
     col.n_msgs, col.t_min, col.t_max = n_msgs, t_min, t_max
@@ -441,17 +469,20 @@ def read_mcap_signals(path: Path, specs: Sequence[SignalSpec]) -> LogSignals:
 class _Collector:
     """The state of one :func:`read_mcap_signals` pass."""
 
-    def __init__(self, specs: list[SignalSpec], src: str):
+    def __init__(self, specs: list[SignalSpec], src: str, time_source: TimeSource = TimeSource.LOG):
         self.specs = specs
         self.src = src
+        self.header_time = time_source is TimeSource.HEADER
         # a quoted topic is fixed by the selector; a raw one is resolved against the channels seen
         self.quoted = [parse_message_path(s.selector) if s.selector.strip().startswith('"') else None
                        for s in specs]
         self.schemas: dict[int, Any] = {}
         self.channels: dict[int, Any] = {}
         self.cands: list[dict[str, _Candidate]] = [{} for _ in specs]
-        # channel id -> the candidates fed by its messages (each message is decoded once for all)
-        self.watch: dict[int, list[_Candidate]] = {}
+        # channel id -> its decoder and the candidates fed by its messages (each decoded once for all)
+        self.watch: dict[int, _Feed] = {}
+        self.problems: dict[int, str] = {}  # channel id -> why its messages cannot be decoded
+        self.decoders = Decoders()
         self.topic_index: dict[str, int] = {}
         self.topics: list[str] = []
         self.n_msgs = 0
@@ -485,9 +516,23 @@ class _Collector:
             cand = self.cands[k].get(ch.topic)
             if cand is None:
                 cand = self.cands[k][ch.topic] = _Candidate(ch.topic, acc, perr)
+                cand.quaternion = s.transform is not None and s.transform.takes_quaternion
+                if acc is not None:
+                    cand.getter = _typed_getter(acc)
             cand.channels.append(ch)
-            if acc is not None and _encoding_problem(ch, self.schemas) is None:
-                self.watch.setdefault(ch.id, []).append(cand)
+            if acc is None:
+                continue
+            feed = self.watch.get(ch.id)
+            if feed is None and ch.id not in self.problems:
+                schema = self.schemas.get(ch.schema_id) if ch.schema_id else None
+                try:
+                    decoder = self.decoders.for_channel(ch, schema)
+                except UndecodableChannel as e:
+                    self.problems[ch.id] = str(e)
+                else:
+                    feed = self.watch[ch.id] = _Feed(ch.topic, decoder, checked=not decoder.typed)
+            if feed is not None:
+                feed.targets.append(cand)
 
     def too_late(self, ch_id: int, lt: int, index: int) -> None:
         """Refuse a log time beyond int64 (Signal times are int64 ns)."""
@@ -496,63 +541,141 @@ class _Collector:
         raise InputError(f"message {index} of the file ({name}) has log_time {lt} ns, beyond the int64 "
                          "nanoseconds (year 2262) this tool works in; is the file corrupt?", source=self.src)
 
-    def message(self, ch_id: int, lt: int, buf: bytes, a: int, b: int, targets: list[_Candidate]) -> None:
+    @staticmethod
+    def _fail_all(feed: _Feed, message: str, idx: int, lt: int, is_selector: bool = False) -> None:
+        for cand in feed.targets:
+            if cand.error is None:
+                cand.error = (message, idx, lt, is_selector)
+
+    def _stamp(self, msg: Any, feed: _Feed, idx: int, lt: int) -> int | None:
+        """The message's header stamp (``--time-source header``), or None after recording why not."""
+        t = header_stamp_ns(msg)
+        if t is None:
+            self._fail_all(feed, f"the message on channel {feed.topic} has no header stamp "
+                                 "(header.stamp.sec/nanosec, or timestamp) to time it by with "
+                                 "--time-source header; use --time-source log", idx, lt)
+            return None
+        if not _INT64_MIN <= t <= _INT64_MAX:
+            self._fail_all(feed, f"its header stamp {t} ns is beyond the int64 nanoseconds this tool "
+                                 "works in", idx, lt)
+            return None
+        return t
+
+    def message(self, lt: int, buf: bytes, a: int, b: int, feed: _Feed) -> None:
         """Decode one message of a watched channel and take each candidate's value from it."""
-        topic = self.channels[ch_id].topic
+        topic = feed.topic
         idx = self.topic_index.get(topic, 0)
         self.topic_index[topic] = idx + 1
+        decoder = feed.decoder
         try:
-            msg = decode_json(buf[a + MESSAGE_DATA_OFFSET : b])
-        except ValueError as e:
-            for cand in targets:
-                if cand.error is None:
-                    cand.error = (f"the message is not valid JSON ({e})", idx, lt, False)
+            msg = decoder.decode(buf[a + MESSAGE_DATA_OFFSET : b])
+        except decoder.errors as e:
+            self._fail_all(feed, decoder.bad_data(e), idx, lt)
             return
-        for cand in targets:
+        t = lt
+        if self.header_time:
+            stamp = self._stamp(msg, feed, idx, lt)
+            if stamp is None:
+                return
+            t = stamp
+        fast = feed.checked
+        typed = decoder.typed
+        for cand in feed.targets:
             if cand.error is not None:
                 continue
+            if cand.quaternion:
+                self._quaternion(cand, msg, t, idx, lt, typed)
+                continue
             value = msg
-            try:  # the fast path; anything unusual is examined again by extract() below
-                for key in cand.accessors:  # type: ignore[union-attr]
-                    value = value[key]
-            except (KeyError, IndexError, TypeError):
-                value = _MISSING
-            kind = type(value)
-            if kind is float:
-                if value - value == 0.0:  # finite
-                    tv = cand.t
-                    if tv and lt < tv[-1]:
-                        cand.unsorted += 1
-                    tv.append(lt)
-                    cand.v.append(value)
-                    continue
-            elif kind is int or kind is bool:
+            if fast:  # the fast path; anything unusual is examined again by extract() below
                 try:
-                    x = float(value)
-                except OverflowError:  # an integer literal beyond float64
-                    x = math.inf
-                if math.isfinite(x):
-                    tv = cand.t
-                    if tv and lt < tv[-1]:
-                        cand.unsorted += 1
-                    tv.append(lt)
-                    cand.v.append(x)
-                    continue
-                value = x
-            else:
+                    if typed:
+                        value = cand.getter(msg)
+                    else:
+                        for key in cand.accessors:  # type: ignore[union-attr]
+                            value = value[key]
+                except (KeyError, IndexError, TypeError, AttributeError):
+                    value = _MISSING
+                kind = type(value)
+                if kind is float:
+                    if value - value == 0.0:  # finite
+                        tv = cand.t
+                        if tv and t < tv[-1]:
+                            cand.unsorted += 1
+                        tv.append(t)
+                        cand.v.append(value)
+                        continue
+                elif kind is int or kind is bool:
+                    try:
+                        x = float(value)
+                    except OverflowError:  # an integer literal beyond float64
+                        x = math.inf
+                    if math.isfinite(x):
+                        tv = cand.t
+                        if tv and t < tv[-1]:
+                            cand.unsorted += 1
+                        tv.append(t)
+                        cand.v.append(x)
+                        continue
+                    value = x
+            if type(value) is not float:
                 try:  # says precisely what is wrong with the path, if anything
-                    value = extract(msg, cand.accessors, topic=topic, topics=self.topics)
+                    value = extract(msg, cand.accessors, topic=topic, topics=self.topics)  # type: ignore
                 except SelectorError as e:
                     cand.error = (e.message, idx, lt, True)
                     continue
-            cand.error = (f"the value at {format_message_path(topic, cand.accessors, self.topics)} is "
-                          f"{_describe(value)}, not a finite number", idx, lt, False)
+                x = _as_number(value)
+                if x is not None:
+                    tv = cand.t
+                    if tv and t < tv[-1]:
+                        cand.unsorted += 1
+                    tv.append(t)
+                    cand.v.append(x)
+                    continue
+            where = format_message_path(topic, cand.accessors, self.topics)  # type: ignore[arg-type]
+            text = f"the value at {where} is {_describe(value)}, not a finite number"
+            structural = _is_structure(value) or (typed and not isinstance(value, int | float))
+            if structural or isinstance(value, str) or value is None:
+                text += "; " + numeric_hint(msg, cand.accessors, value, topic=topic,  # type: ignore[arg-type]
+                                            topics=self.topics)
+            cand.error = (text, idx, lt, structural)
+        feed.checked = True
+
+    def _quaternion(self, cand: _Candidate, msg: Any, t: int, idx: int, lt: int, typed: bool) -> None:
+        """Take the quaternion at a candidate's path, as w, x, y, z."""
+        topic = cand.topic
+        try:
+            value = extract(msg, cand.accessors, topic=topic, topics=self.topics)  # type: ignore[arg-type]
+        except SelectorError as e:
+            cand.error = (e.message, idx, lt, True)
+            return
+        where = format_message_path(topic, cand.accessors, self.topics)  # type: ignore[arg-type]
+        try:
+            w, x, y, z = quaternion_from_value(value)
+        except SelectorError as e:
+            hint = ""
+            paths = [format_message_path(topic, p, self.topics) for p in orientation_paths(msg)]
+            if paths:
+                hint = f"; quaternion fields of the message: {', '.join(paths[:20])}"
+            cand.error = (f"{where} is not a quaternion: {one_line(e.message)}{hint}", idx, lt, True)
+            return
+        n2 = w * w + x * x + y * y + z * z
+        if not (math.isfinite(n2) and n2 > 1e-18):
+            cand.error = (f"the quaternion at {where} (w, x, y, z = {w:g}, {x:g}, {y:g}, {z:g}) has norm "
+                          f"{math.sqrt(n2) if math.isfinite(n2) else n2:g}: not a rotation", idx, lt, False)
+            return
+        tv = cand.t
+        if tv and t < tv[-1]:
+            cand.unsorted += 1
+        tv.append(t)
+        cand.v.extend((w, x, y, z))
 
     def result(self, path: Path) -> LogSignals:
         src = self.src
         if self.n_msgs == 0:
             raise InputError("the log holds no message", source=src)
         all_topics = sorted({c.topic for c in self.channels.values()})
+        clock, key = ("header-stamp", "header stamp") if self.header_time else ("log-time", "log_time")
         signals = []
         notes: list[str] = []
         for k, s in enumerate(self.specs):
@@ -568,7 +691,7 @@ class _Collector:
             if cand.parse_error is not None:
                 raise cand.parse_error.at(source=src, where=where)
             for ch in cand.channels:
-                problem = _encoding_problem(ch, self.schemas)
+                problem = self.problems.get(ch.id)
                 if problem is not None:
                     raise InputError(problem, source=src, where=where)
             if cand.error is not None:
@@ -578,16 +701,27 @@ class _Collector:
                           where=f"message {idx} on {cand.topic} at log_time {lt} ns "
                                 f"(t = {(lt - self.t_min) / 1e9:.6g} s)")
             t = np.frombuffer(cand.t, dtype=np.int64).copy()
-            v = np.frombuffer(cand.v, dtype=np.float64) * float(s.scale)
+            v = np.frombuffer(cand.v, dtype=np.float64)
+            if cand.quaternion:
+                v = v.reshape(-1, 4)
             if t.size == 0:
                 raise InputError(f"no message on {cand.topic}", source=src, where=where)
             if cand.unsorted:
                 order = np.argsort(t, kind="mergesort")
                 t, v = t[order], v[order]
-                notes.append(f"{s.name}: {cand.unsorted} message(s) on {cand.topic} came out of log-time "
-                             "order in the file; sorted by log_time (stable)")
-            signals.append(Signal(name=s.name, t_ns=t, values=v, source=f"{path}:{s.selector}"))
-        return LogSignals(path=path, format=LogFormat.MCAP, start_ns=int(self.t_min), end_ns=int(self.t_max),
+                notes.append(f"{s.name}: {cand.unsorted} message(s) on {cand.topic} came out of {clock} "
+                             f"order in the file; sorted by {key} (stable)")
+            if s.transform is not None:
+                v = apply_transform(s.transform, v)
+            signals.append(Signal(name=s.name, t_ns=t, values=v * float(s.scale),
+                                  source=f"{path}:{s.selector}"))
+        start, end = int(self.t_min), int(self.t_max)
+        if self.header_time and signals:
+            start = min(int(sg.t_ns[0]) for sg in signals)
+            end = max(int(sg.t_ns[-1]) for sg in signals)
+            notes.append(f"times from the messages' header stamps (--time-source header): "
+                         f"{(start - self.t_min) / 1e9:+.6g} s from the first log_time")
+        return LogSignals(path=path, format=LogFormat.MCAP, start_ns=start, end_ns=end,
                           signals=tuple(signals), notes=notes)
 
 
@@ -613,34 +747,44 @@ def _median_rate(times: array) -> float | None:
     return float(1e9 / float(np.median(d)))
 
 
-def _fields(topic: str, samples: list[bytes], topics: list[str]) -> tuple[list[str], list[str]]:
+def _fields(topic: str, samples: list[bytes], topics: list[str],
+            decoder: ChannelDecoder) -> tuple[list[str], list[str], list[str]]:
+    """The numeric fields and the quaternion fields of a channel's first messages, and notes."""
     seen: dict[tuple[Accessor, ...], None] = {}
+    quats: dict[tuple[Accessor, ...], None] = {}
     truncated: dict[tuple[Accessor, ...], int] = {}
     notes: list[str] = []
     for i, data in enumerate(samples):
         try:
-            msg = decode_json(data)
-        except ValueError as e:
-            notes.append(f"message {i} is not valid JSON: {e}")
+            msg = decoder.decode(data)
+        except decoder.errors as e:
+            notes.append(f"message {i}: {decoder.bad_data(e)}")
             continue
         cut: list[tuple[tuple[Accessor, ...], int]] = []
         for p in numeric_paths(msg, max_array=_INFO_MAX_ARRAY, truncated=cut):
             seen.setdefault(p, None)
+        for p in orientation_paths(msg):
+            quats.setdefault(p, None)
         for p, n in cut:
             truncated[p] = max(n, truncated.get(p, 0))
     for p, n in truncated.items():
         notes.append(f"{format_message_path(topic, p, topics)} has {n} elements; only "
                      f"[0]..[{_INFO_MAX_ARRAY - 1}] are listed (any index works as a selector)")
-    return [format_message_path(topic, p, topics) for p in seen], notes
+    return ([format_message_path(topic, p, topics) for p in seen],
+            [format_message_path(topic, p, topics) for p in quats], notes)
 
 
 def mcap_info(path: Path) -> dict:
     """Describe an MCAP file: header, span, channels with counts and rates, selectable fields.
 
     One streaming pass; works on any valid MCAP (chunked or not, with or without
-    summary). The numeric fields of a JSON channel are found by decoding its
-    first 20 messages; arrays are listed up to 16 elements (a note says when an
-    array is longer). Channels with another encoding are listed without fields.
+    summary). The numeric fields of a channel are found by decoding its first 20
+    messages -- JSON, ROS 2 (``cdr`` + ``ros2msg``) and protobuf channels alike;
+    arrays are listed up to 16 elements (a note says when an array is longer).
+    Objects with numeric x, y, z, w (the fields ``roll()``, ``pitch()`` and
+    ``yaw()`` take) are listed apart. A channel that cannot be decoded (another
+    encoding, or a schema that does not parse) is listed without fields, with a
+    note saying why.
 
     Parameters
     ----------
@@ -655,8 +799,8 @@ def mcap_info(path: Path) -> dict:
         ``duration_s``, ``chunk_count``, ``compression`` (list), ``channels`` (list of dicts:
         ``id``, ``topic``, ``message_encoding``, ``schema_id``, ``schema_name``, ``schema_encoding``,
         ``metadata``, ``message_count``, ``first_log_time_ns``, ``last_log_time_ns``, ``median_rate_hz``,
-        ``fields``, ``notes``), ``attachments`` (``name``, ``media_type``, ``size``, ``log_time_ns``),
-        ``metadata`` (``name``, ``keys``).
+        ``fields``, ``quaternions``, ``notes``), ``attachments`` (``name``, ``media_type``, ``size``,
+        ``log_time_ns``), ``metadata`` (``name``, ``keys``).
 
     Raises
     ------
@@ -712,6 +856,7 @@ def mcap_info(path: Path) -> dict:
         t_min = st.first if t_min is None else min(t_min, st.first)
         t_max = st.last if t_max is None else max(t_max, st.last)
     topics = sorted({c.topic for c in channels.values()})
+    decoders = Decoders()
     out_channels = []
     for ch_id in sorted(set(channels) | set(stats)):
         ch = channels.get(ch_id)
@@ -719,12 +864,17 @@ def mcap_info(path: Path) -> dict:
         notes: list[str] = []
         schema = schemas.get(ch.schema_id) if ch is not None and ch.schema_id else None
         fields: list[str] = []
+        quats: list[str] = []
         if ch is None:
             notes.append("messages refer to this channel id but the file has no Channel record for it")
-        elif ch.message_encoding == "json" and st.samples:
-            fields, notes = _fields(ch.topic, st.samples, topics)
-        elif ch.message_encoding != "json":
-            notes.append(f"message encoding {ch.message_encoding!r}: not readable by mcs-replay (JSON only)")
+        else:
+            try:
+                decoder = decoders.for_channel(ch, schema)
+            except UndecodableChannel as e:
+                notes.append(f"not readable by mcs-replay: {e}")
+            else:
+                if st.samples:
+                    fields, quats, notes = _fields(ch.topic, st.samples, topics, decoder)
         out_channels.append({
             "id": ch_id,
             "topic": None if ch is None else ch.topic,
@@ -738,6 +888,7 @@ def mcap_info(path: Path) -> dict:
             "last_log_time_ns": st.last,
             "median_rate_hz": _median_rate(st.times) if st.count > 1 else None,
             "fields": fields,
+            "quaternions": quats,
             "notes": notes,
         })
     size = path.stat().st_size
@@ -757,4 +908,3 @@ def mcap_info(path: Path) -> dict:
         "attachments": attachments,
         "metadata": metadata,
     }
-

@@ -20,8 +20,10 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
+from itertools import islice
+from types import SimpleNamespace
 from typing import Any
 
 from ..exceptions import SelectorError
@@ -30,10 +32,14 @@ __all__ = [
     "Accessor",
     "MessagePath",
     "extract",
+    "field_names",
     "format_accessors",
     "format_message_path",
+    "lookup",
     "matching_topics",
+    "numeric_hint",
     "numeric_paths",
+    "orientation_paths",
     "parse_accessors",
     "parse_message_path",
 ]
@@ -280,36 +286,154 @@ def format_message_path(topic: str, accessors: Iterable[Accessor] = (),
     return raw if safe else _quote(topic) + acc
 
 
+def _type_name(value: Any) -> str | None:
+    """The schema type of a decoded ROS 2 or protobuf message, e.g. ``geometry_msgs/msg/Twist``."""
+    name = getattr(type(value), "_type", None)  # mcap_ros2's message classes
+    if isinstance(name, str):
+        return name
+    desc = getattr(value, "DESCRIPTOR", None)
+    full = getattr(desc, "full_name", None)
+    return full if isinstance(full, str) else None
+
+
 def _kind(value: Any) -> str:
     if value is None:
         return "null"
     if isinstance(value, bool):
         return "a boolean"
-    if isinstance(value, int | float):
+    if _is_number(value):
         return "a number"
+    if isinstance(value, int | float):
+        return f"{value!r}"
     if isinstance(value, str):
         return "a string"
-    if isinstance(value, list):
+    if _is_array(value):
         return f"an array of {len(value)}"
-    if isinstance(value, dict):
+    if isinstance(value, Mapping):
         return "an object"
+    if field_names(value) is not None:
+        name = _type_name(value)
+        return f"an object ({name})" if name else "an object"
     return f"a {type(value).__name__}"
 
 
 def _is_number(value: Any) -> bool:
-    return isinstance(value, int | float) and not isinstance(value, bool) and (
-        not isinstance(value, float) or math.isfinite(value))
+    if isinstance(value, bool):
+        return False
+    if isinstance(value, int):
+        return True
+    if isinstance(value, float):
+        return math.isfinite(value)
+    return False
+
+
+_FIELDS: dict[type, tuple[tuple[str, ...], frozenset[str]] | None] = {}
+
+
+def _fields_entry(value: Any) -> tuple[tuple[str, ...], frozenset[str]] | None:
+    kind = type(value)
+    try:
+        return _FIELDS[kind]
+    except KeyError:
+        pass
+    names: tuple[str, ...] | None = None
+    desc = getattr(kind, "DESCRIPTOR", None)
+    if desc is not None and hasattr(desc, "fields") and hasattr(value, "ListFields"):  # protobuf
+        names = tuple(f.name for f in desc.fields)
+    elif isinstance(value, SimpleNamespace):  # mcap_ros2: SimpleNamespace subclasses with __slots__
+        slots = getattr(kind, "__slots__", None)
+        if isinstance(slots, list | tuple) and slots:
+            names = tuple(slots)
+        else:
+            names = None
+    entry = None if names is None else (names, frozenset(names))
+    if entry is not None or not isinstance(value, SimpleNamespace):
+        _FIELDS[kind] = entry
+    return entry
+
+
+def field_names(value: Any) -> tuple[str, ...] | None:
+    """The field names of a decoded ROS 2 or protobuf message, in schema order; None for anything else.
+
+    Parameters
+    ----------
+    value : object
+        A decoded value: a message object of ``mcap_ros2`` (its ``__slots__``) or of
+        protobuf (its descriptor's fields), or a plain ``SimpleNamespace`` (its attributes).
+    """
+    entry = _fields_entry(value)
+    if entry is not None:
+        return entry[0]
+    if isinstance(value, SimpleNamespace):
+        return tuple(vars(value))
+    return None
+
+
+def _is_array(value: Any) -> bool:
+    """Lists, tuples, bytes (ROS 2 ``uint8[]``), array.array, protobuf repeated fields; not strings."""
+    if type(value) is list:
+        return True
+    return isinstance(value, Sequence) and not isinstance(value, str)
+
+
+def _is_object(value: Any) -> bool:
+    return isinstance(value, Mapping) or field_names(value) is not None
+
+
+def lookup(value: Any, accessor: Accessor, default: Any = None) -> Any:
+    """Apply one accessor: a field of an object or message, or an element of an array.
+
+    Works on decoded JSON (dicts, lists), ROS 2 messages (attributes; lists, and
+    ``bytes`` for ``uint8[]``) and protobuf messages (fields; repeated fields).
+    Only schema fields count: a class attribute of a message object is not a field.
+
+    Parameters
+    ----------
+    value : object
+        The decoded value.
+    accessor : str or int
+        A field name or a non-negative index.
+    default : object
+        Returned when the field or element is not there.
+    """
+    if type(accessor) is str:
+        if type(value) is dict:
+            return value.get(accessor, default)
+        entry = _fields_entry(value)
+        if entry is not None:
+            return getattr(value, accessor, default) if accessor in entry[1] else default
+        if isinstance(value, SimpleNamespace):
+            return vars(value).get(accessor, default)
+        if isinstance(value, Mapping):
+            return value.get(accessor, default)
+        return default
+    if type(accessor) is int and _is_array(value):
+        return value[accessor] if 0 <= accessor < len(value) else default
+    return default
+
+
+def _children(value: Any) -> list[tuple[Accessor, Any]] | None:
+    """The (accessor, value) pairs inside an object or message; None if ``value`` is not one."""
+    if type(value) is dict:
+        return list(value.items())
+    names = field_names(value)
+    if names is not None:
+        return [(n, getattr(value, n, None)) for n in names]
+    if isinstance(value, Mapping):
+        return [(k, value[k]) for k in value if isinstance(k, str)]
+    return None
 
 
 def numeric_paths(value: Any, *, max_array: int | None = 16,
                   truncated: list[tuple[tuple[Accessor, ...], int]] | None = None
                   ) -> Iterator[tuple[Accessor, ...]]:
-    """Yield the accessor tuples of every finite number (not boolean) inside a decoded JSON value.
+    """Yield the accessor tuples of every finite number (not boolean) inside a decoded message.
 
     Parameters
     ----------
     value : object
-        A decoded JSON message (dicts, lists, numbers, strings, None).
+        A decoded JSON message (dicts, lists, numbers, strings, None), or a decoded
+        ROS 2 or protobuf message (fields; arrays, bytes, repeated fields).
     max_array : int or None
         List at most this many elements of each array (None: all).
     truncated : list, optional
@@ -318,40 +442,108 @@ def numeric_paths(value: Any, *, max_array: int | None = 16,
     Yields
     ------
     tuple of (str or int)
-        In document order, depth first; ``()`` if ``value`` itself is a number.
+        In document (schema) order, depth first; ``()`` if ``value`` itself is a number.
     """
     stack: list[tuple[tuple[Accessor, ...], Any]] = [((), value)]
     while stack:
         prefix, v = stack.pop()
         if _is_number(v):
             yield prefix
-        elif isinstance(v, dict):
-            stack.extend(((*prefix, k), v[k]) for k in reversed(list(v)))
-        elif isinstance(v, list):
+            continue
+        if isinstance(v, str | bool) or v is None:
+            continue
+        kids = _children(v)
+        if kids is not None:
+            stack.extend(((*prefix, k), c) for k, c in reversed(kids))
+        elif _is_array(v):
             n = len(v) if max_array is None else min(len(v), max_array)
             if truncated is not None and n < len(v):
                 truncated.append((prefix, len(v)))
             stack.extend(((*prefix, i), v[i]) for i in range(n - 1, -1, -1))
 
 
+def orientation_paths(value: Any) -> Iterator[tuple[Accessor, ...]]:
+    """Yield the accessor tuples of every object with numeric ``x``, ``y``, ``z``, ``w`` fields.
+
+    These are the fields ``roll()``, ``pitch()`` and ``yaw()`` take (ROS 2
+    ``geometry_msgs/Quaternion``, Foxglove's ``Quaternion``, JSON objects of that shape).
+
+    Parameters
+    ----------
+    value : object
+        A decoded message.
+
+    Yields
+    ------
+    tuple of (str or int)
+        In document (schema) order, depth first; arrays are not entered.
+    """
+    stack: list[tuple[tuple[Accessor, ...], Any]] = [((), value)]
+    while stack:
+        prefix, v = stack.pop()
+        kids = _children(v) if not isinstance(v, str | bytes | bytearray) else None
+        if kids is None:
+            continue
+        got = dict(kids)
+        if all(_is_number(got.get(k)) for k in ("x", "y", "z", "w")):
+            yield prefix
+            continue
+        stack.extend(((*prefix, k), c) for k, c in reversed(kids))
+
+
+_LIST_SCAN = 100_000  # numeric paths walked at most, to list them in a message
+
+
 def _list_numeric(topic: str, value: Any, prefix: tuple[Accessor, ...], topics: Sequence[str] | None) -> str:
-    paths = [prefix + p for p in numeric_paths(value)]
+    paths = [prefix + p for p in islice(numeric_paths(value, max_array=None), _LIST_SCAN)]
     shown = ", ".join(format_message_path(topic, p, topics) if topic
                       else (format_accessors(p) or "(the message)") for p in paths[:_LIST_LIMIT])
     more = f" and {len(paths) - _LIST_LIMIT} more" if len(paths) > _LIST_LIMIT else ""
     return shown + more
 
 
-def extract(decoded_json: Any, accessors: Sequence[Accessor], *, topic: str = "",
-            topics: Sequence[str] | None = None) -> Any:
-    """Apply accessors to a decoded JSON message and return what they point at.
+def numeric_hint(message: Any, accessors: Sequence[Accessor], value: Any, *, topic: str = "",
+                 topics: Sequence[str] | None = None) -> str:
+    """Say which numeric fields there are, for a selector that points at something not a number.
 
     Parameters
     ----------
-    decoded_json : object
-        The message as ``json.loads`` returns it.
+    message : object
+        The decoded message.
     accessors : sequence of (str or int)
-        Field names (on objects) and indices (on arrays), in order.
+        Where the selector points.
+    value : object
+        What is there (an object or array lists its own numeric fields).
+    topic : str, optional
+        The message's topic, to write full selectors.
+    topics : sequence of str, optional
+        The log's topics, so that those selectors quote the topic only where needed.
+
+    Returns
+    -------
+    str
+        ``numeric fields there: ...``, ``numeric fields of the message: ...`` or
+        ``the message has no numeric field``.
+    """
+    listing = _list_numeric(topic, value, tuple(accessors), topics) if (
+        _is_object(value) or _is_array(value)) and not isinstance(value, bytes | bytearray) else ""
+    if listing:
+        return f"numeric fields there: {listing}"
+    whole = _list_numeric(topic, message, (), topics)
+    return f"numeric fields of the message: {whole}" if whole else "the message has no numeric field"
+
+
+def extract(message: Any, accessors: Sequence[Accessor], *, topic: str = "",
+            topics: Sequence[str] | None = None) -> Any:
+    """Apply accessors to a decoded message and return what they point at.
+
+    Parameters
+    ----------
+    message : object
+        The message: as ``json.loads`` returns it, or a decoded ROS 2 or protobuf message.
+    accessors : sequence of (str or int)
+        Field names (on objects and messages) and indices (on arrays, bytes and repeated
+        fields), in order.
     topic : str, optional
         The message's topic, to write full selectors in error messages.
     topics : sequence of str, optional
@@ -360,7 +552,7 @@ def extract(decoded_json: Any, accessors: Sequence[Accessor], *, topic: str = ""
     Returns
     -------
     object
-        The value at the path (any JSON value; the caller checks it is a number).
+        The value at the path (any value; the caller checks it is a number).
 
     Raises
     ------
@@ -369,40 +561,34 @@ def extract(decoded_json: Any, accessors: Sequence[Accessor], *, topic: str = ""
         kind of value. A missing field's message lists the numeric fields at that
         level (or, if there are none, every numeric field of the message).
     """
-    cur = decoded_json
+    cur = message
     for i, acc in enumerate(accessors):
-        kind = type(cur)
-        if kind is dict and type(acc) is str:
-            nxt = cur.get(acc, _MISSING)
-            if nxt is not _MISSING:
-                cur = nxt
-                continue
-        elif kind is list and type(acc) is int and acc < len(cur):
-            cur = cur[acc]
-            continue
-        _fail(decoded_json, accessors, i, cur, topic, topics)
+        nxt = lookup(cur, acc, _MISSING)
+        if nxt is _MISSING:
+            _fail(message, accessors, i, cur, topic, topics)
+        cur = nxt
     return cur
 
 
 _MISSING = object()
 
 
-def _fail(decoded_json: Any, accessors: Sequence[Accessor], i: int, cur: Any, topic: str,
+def _fail(message: Any, accessors: Sequence[Accessor], i: int, cur: Any, topic: str,
           topics: Sequence[str] | None) -> None:
     """Raise the SelectorError for step ``i`` of ``accessors``, which ``cur`` cannot take."""
     acc = accessors[i]
     here = format_message_path(topic, accessors[:i], topics) if topic else (
         format_accessors(accessors[:i]) or "the message")
     if isinstance(acc, int):
-        if not isinstance(cur, list):
+        if not _is_array(cur):
             raise SelectorError(f"{here} is {_kind(cur)}, not an array: cannot take [{acc}]")
         raise SelectorError(f"index [{acc}] is out of range: {here} has {len(cur)} element(s)")
-    if not isinstance(cur, dict):
+    if not _is_object(cur):
         raise SelectorError(f"{here} is {_kind(cur)}, not an object: it has no field {acc!r}")
     listing = _list_numeric(topic, cur, tuple(accessors[:i]), topics)
     if listing:
         hint = f"numeric fields there: {listing}"
     else:
-        whole = _list_numeric(topic, decoded_json, (), topics)
+        whole = _list_numeric(topic, message, (), topics)
         hint = f"numeric fields of the message: {whole}" if whole else "the message has no numeric field"
     raise SelectorError(f"no field {acc!r} in {here}; {hint}")

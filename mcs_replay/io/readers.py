@@ -7,7 +7,7 @@ from pathlib import Path
 
 from ..exceptions import InputError
 from ..signals import SignalSpec
-from . import LogFormat, LogSignals, TimeUnit
+from . import LogFormat, LogSignals, TimeSource, TimeUnit
 
 __all__ = ["MCAP_MAGIC", "detect_format", "log_info", "read_signals"]
 
@@ -47,7 +47,7 @@ def detect_format(path: Path) -> LogFormat:
 
 
 def read_signals(path: Path, specs: Sequence[SignalSpec], *, time_column: str | None = None,
-                 time_unit: TimeUnit = TimeUnit.S) -> LogSignals:
+                 time_unit: TimeUnit = TimeUnit.S, time_source: TimeSource = TimeSource.LOG) -> LogSignals:
     """Read the signals named by ``specs`` from a log of any known format.
 
     Parameters
@@ -60,12 +60,24 @@ def read_signals(path: Path, specs: Sequence[SignalSpec], *, time_column: str | 
         CSV only: the time column.
     time_unit : TimeUnit
         CSV only: the time column's unit.
+    time_source : TimeSource
+        MCAP only: each sample at its message's log_time (``LOG``) or at the message's
+        own header stamp (``HEADER``).
+
+    Raises
+    ------
+    InputError
+        If the log cannot be read, or ``HEADER`` is asked of a CSV log (it has one time column).
     """
     fmt = detect_format(path)
+    time_source = TimeSource(time_source)
     if fmt is LogFormat.MCAP:
         from .mcap_reader import read_mcap_signals
 
-        return read_mcap_signals(Path(path), specs)
+        return read_mcap_signals(Path(path), specs, time_source=time_source)
+    if time_source is TimeSource.HEADER and fmt is LogFormat.CSV:
+        raise InputError("--time-source header is for MCAP logs (messages with header stamps); a CSV log "
+                         "is timed by its time column (--time-column)", source=str(path))
     from .csv_reader import read_csv_signals
 
     return read_csv_signals(Path(path), specs, time_column=time_column, time_unit=time_unit)
