@@ -3,8 +3,10 @@
     python samples/generate_samples.py
 
 writes ``helicopter_telemetry.csv`` (the 1-DOF helicopter of the paper's
-Section IV under its conventional PID, simulated) and ``joystick_session.mcap``
-(a synthetic pilot joystick session with a simulated attitude response). Every
+Section IV under its conventional PID, simulated), ``joystick_session.mcap``
+(a synthetic pilot joystick session with a simulated attitude response, JSON)
+and ``joystick_session_ros2.mcap`` (the same session as a ROS 2 bag: CDR
+``sensor_msgs/msg/Joy`` and ``geometry_msgs/msg/PoseStamped``). Every
 random number comes from ``numpy.random.default_rng(SEED)``-derived streams and
 no wall-clock time is written, so two runs give identical files.
 
@@ -546,6 +548,58 @@ def _stamp(ns: int) -> dict[str, int]:
     return {"sec": ns // 1_000_000_000, "nanosec": ns % 1_000_000_000}
 
 
+class JoystickSession(NamedTuple):
+    """The synthetic joystick session behind both joystick samples (JSON and ROS 2).
+
+    Attributes
+    ----------
+    joy_t : numpy.ndarray
+        Shape (n,), int64: /joy stamps, ns since the session start.
+    axes : numpy.ndarray
+        Shape (n, 4): roll, pitch, yaw, throttle sticks as published, in [-1, 1], 4 decimals.
+    buttons : numpy.ndarray
+        Shape (n, 8), int64: 0/1.
+    att_t : numpy.ndarray
+        Shape (m,), int64: attitude stamps, ns since the session start (every 10 ms from 3 ms).
+    att : numpy.ndarray
+        Shape (m, 3): measured roll, pitch, yaw, rad (yaw wrapped to [-π, π)).
+    """
+
+    joy_t: np.ndarray
+    axes: np.ndarray
+    buttons: np.ndarray
+    att_t: np.ndarray
+    att: np.ndarray
+
+
+def joystick_session(rng: np.random.Generator) -> JoystickSession:
+    """Draw the synthetic session: stick events, /joy jitter, sensor noise, button presses, attitude.
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+        The joystick child stream; split here into five streams (commands, jitter, stick
+        noise, attitude noise, buttons) in a fixed order.
+
+    Returns
+    -------
+    JoystickSession
+        The session's samples.
+    """
+    rng_cmd, rng_jit, rng_noise, rng_att, rng_btn = rng.spawn(5)
+    joy_t = joy_times(rng_jit)
+    axes = stick_commands(joy_t / 1e9, rng_cmd)
+    axes = np.clip(axes + rng_noise.normal(0.0, 0.004, axes.shape), -1.0, 1.0)
+    axes = np.round(axes, 4)
+    buttons = np.zeros((joy_t.shape[0], 8), dtype=np.int64)
+    for _ in range(12):  # short presses
+        k = int(rng_btn.integers(0, joy_t.shape[0] - 20))
+        buttons[k:k + int(rng_btn.integers(3, 15)), int(rng_btn.integers(0, 8))] = 1
+    att_t = np.arange(0, int(SESSION * 1e9), int(1e9 / ATT_RATE), dtype=np.int64) + 3_000_000
+    att = attitude_response(att_t, joy_t, axes, rng_att)
+    return JoystickSession(joy_t, axes, buttons, att_t, att)
+
+
 def write_joystick_mcap(path: Path, rng: np.random.Generator) -> None:
     """Write the synthetic joystick session: /joy (~50 Hz) and /attitude (100 Hz), JSON, zstd chunks.
 
@@ -558,18 +612,7 @@ def write_joystick_mcap(path: Path, rng: np.random.Generator) -> None:
     """
     from mcap.writer import CompressionType, Writer
 
-    rng_cmd, rng_jit, rng_noise, rng_att, rng_btn = rng.spawn(5)
-    joy_t = joy_times(rng_jit)
-    axes = stick_commands(joy_t / 1e9, rng_cmd)
-    axes = np.clip(axes + rng_noise.normal(0.0, 0.004, axes.shape), -1.0, 1.0)
-    axes = np.round(axes, 4)
-    buttons = np.zeros((joy_t.shape[0], 8), dtype=np.int64)
-    for _ in range(12):  # short presses
-        k = int(rng_btn.integers(0, joy_t.shape[0] - 20))
-        buttons[k:k + int(rng_btn.integers(3, 15)), int(rng_btn.integers(0, 8))] = 1
-    att_t = np.arange(0, int(SESSION * 1e9), int(1e9 / ATT_RATE), dtype=np.int64) + 3_000_000
-    att = attitude_response(att_t, joy_t, axes, rng_att)
-
+    joy_t, axes, buttons, att_t, att = joystick_session(rng)
     events = [(int(t), 0, k) for k, t in enumerate(joy_t)] + [(int(t), 1, k) for k, t in enumerate(att_t)]
     events.sort()
     with path.open("wb") as fh:
@@ -600,9 +643,210 @@ def write_joystick_mcap(path: Path, rng: np.random.Generator) -> None:
 
 
 # --------------------------------------------------------------------------------------------------
+# joystick_session_ros2.mcap
+# --------------------------------------------------------------------------------------------------
+
+ROS2_SEPARATOR = "=" * 80
+"""The line between the definitions of a rosbag2 schema (``ros2msg``: the type, then each dependency)."""
+
+ROS2_TIME = """\
+# This message communicates ROS Time defined here:
+# https://design.ros2.org/articles/clock_and_time.html
+
+# The seconds component, valid over all int32 values.
+int32 sec
+
+# The nanoseconds component, valid in the range [0, 1e9), to be added to the seconds component.
+# e.g.
+# The time -1.7 seconds is represented as {sec: -2, nanosec: 3e8}
+# The time 1.7 seconds is represented as {sec: 1, nanosec: 7e8}
+uint32 nanosec
+"""
+ROS2_HEADER = """\
+# Standard metadata for higher-level stamped data types.
+# This is generally used to communicate timestamped data
+# in a particular coordinate frame.
+
+# Two-integer timestamp that is expressed as seconds and nanoseconds.
+builtin_interfaces/Time stamp
+
+# Transform frame with which this data is associated.
+string frame_id
+"""
+ROS2_JOY = """\
+# Reports the state of a joystick's axes and buttons.
+
+# The timestamp is the time at which data is received from the joystick.
+std_msgs/Header header
+
+# The axes measurements from a joystick.
+float32[] axes
+
+# The buttons measurements from a joystick.
+int32[] buttons
+"""
+ROS2_POSE_STAMPED = """\
+# A Pose with reference coordinate frame and timestamp
+
+std_msgs/Header header
+Pose pose
+"""
+ROS2_POSE = """\
+# A representation of pose in free space, composed of position and orientation.
+
+Point position
+Quaternion orientation
+"""
+ROS2_POINT = """\
+# This contains the position of a point in free space
+float64 x
+float64 y
+float64 z
+"""
+ROS2_QUATERNION = """\
+# This represents an orientation in free space in quaternion form.
+
+float64 x 0
+float64 y 0
+float64 z 0
+float64 w 1
+"""
+
+
+def ros2_msgdef(text: str, dependencies: list[tuple[str, str]]) -> str:
+    """A ROS 2 message definition as rosbag2 stores it in a ``ros2msg`` schema.
+
+    The type's own ``.msg`` text, then for each type it uses (depth first, each
+    once) a line of 80 ``=``, ``MSG: pkg/Type`` and that type's text.
+
+    Parameters
+    ----------
+    text : str
+        The ``.msg`` text of the type.
+    dependencies : list of (str, str)
+        ``(pkg/Type, .msg text)`` of every type it uses, directly or not.
+
+    Returns
+    -------
+    str
+        The concatenated definition.
+    """
+    parts = [text.rstrip("\n")]
+    for name, body in dependencies:
+        parts.append(f"{ROS2_SEPARATOR}\nMSG: {name}\n{body.rstrip(chr(10))}")
+    return "\n".join(parts) + "\n"
+
+
+JOY_MSGDEF = ros2_msgdef(ROS2_JOY, [("std_msgs/Header", ROS2_HEADER), ("builtin_interfaces/Time", ROS2_TIME)])
+"""``sensor_msgs/msg/Joy`` with its dependencies, as rosbag2 writes it."""
+POSE_STAMPED_MSGDEF = ros2_msgdef(ROS2_POSE_STAMPED, [
+    ("std_msgs/Header", ROS2_HEADER), ("builtin_interfaces/Time", ROS2_TIME),
+    ("geometry_msgs/Pose", ROS2_POSE), ("geometry_msgs/Point", ROS2_POINT),
+    ("geometry_msgs/Quaternion", ROS2_QUATERNION)])
+"""``geometry_msgs/msg/PoseStamped`` with its dependencies, as rosbag2 writes it."""
+HOVER_POSITION = (0.0, 0.0, 1.0)
+"""The /pose position of the ROS 2 sample, m: held (the session simulates attitude only)."""
+
+
+def quaternion_zyx(roll: np.ndarray, pitch: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+    """Unit quaternions of Z-Y-X (yaw, then pitch, then roll) Euler angles, body to world.
+
+    Parameters
+    ----------
+    roll, pitch, yaw : numpy.ndarray
+        Shape (n,), rad.
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape (n, 4): w, x, y, z.
+    """
+    cr, sr = np.cos(roll / 2), np.sin(roll / 2)
+    cp, sp = np.cos(pitch / 2), np.sin(pitch / 2)
+    cy, sy = np.cos(yaw / 2), np.sin(yaw / 2)
+    return np.column_stack((cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
+                            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy))
+
+
+def recorder_log_times(stamps: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """When a recorder logs messages stamped ``stamps``: 1 ms plus an exponential delay, in order.
+
+    Parameters
+    ----------
+    stamps : numpy.ndarray
+        Shape (n,), int64: the messages' header stamps, ns, increasing.
+    rng : numpy.random.Generator
+        Delay source.
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape (n,), int64, ns: ``stamp + 1 ms + Exp(0.5 ms)`` (capped at 4 ms), strictly
+        increasing (one publisher, delivered in order).
+    """
+    delay = 1_000_000 + np.minimum(rng.exponential(0.5e6, stamps.shape[0]), 3e6)
+    t = stamps + np.round(delay).astype(np.int64)
+    for k in range(1, t.shape[0]):
+        t[k] = max(t[k], t[k - 1] + 1)
+    return t
+
+
+def write_joystick_ros2_mcap(path: Path, rng: np.random.Generator) -> None:
+    """Write the joystick session as a ROS 2 bag would: ``sensor_msgs/msg/Joy`` and a ``PoseStamped``.
+
+    The same session as :func:`write_joystick_mcap` (give it the same stream):
+    /joy carries the same sticks (as float32) and buttons, /pose the same
+    measured attitude as a quaternion (Z-Y-X of roll, pitch, yaw), at a held
+    position. Header stamps are the JSON sample's stamps; each log_time is
+    its stamp plus a small recorder delay, so ``--time-source header`` and
+    ``log`` differ by about 1.5 ms.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The file to write (CDR messages, ``ros2msg`` schemas, zstd chunks).
+    rng : numpy.random.Generator
+        The joystick stream (as for the JSON sample); one more child of it draws the delays.
+    """
+    from mcap.writer import CompressionType
+    from mcap_ros2.writer import Writer
+
+    joy_t, axes, buttons, att_t, att = joystick_session(rng)
+    rng_delay = rng.spawn(1)[0]
+    rng_joy_delay, rng_pose_delay = rng_delay.spawn(2)
+    joy_stamp = START_NS + joy_t
+    pose_stamp = START_NS + att_t
+    joy_log = recorder_log_times(joy_stamp, rng_joy_delay)
+    pose_log = recorder_log_times(pose_stamp, rng_pose_delay)
+    q = quaternion_zyx(att[:, 0].round(6), att[:, 1].round(6), att[:, 2].round(6))
+    events = ([(int(t), 0, k) for k, t in enumerate(joy_log)]
+              + [(int(t), 1, k) for k, t in enumerate(pose_log)])
+    events.sort()
+    with path.open("wb") as fh:
+        writer = Writer(fh, chunk_size=256 * 1024, compression=CompressionType.ZSTD)
+        joy_schema = writer.register_msgdef("sensor_msgs/msg/Joy", JOY_MSGDEF)
+        pose_schema = writer.register_msgdef("geometry_msgs/msg/PoseStamped", POSE_STAMPED_MSGDEF)
+        seq = [0, 0]
+        px, py, pz = HOVER_POSITION
+        for t, which, k in events:
+            if which == 0:
+                msg = {"header": {"stamp": _stamp(int(joy_stamp[k])), "frame_id": "joy"},
+                       "axes": [float(v) for v in axes[k]], "buttons": [int(v) for v in buttons[k]]}
+                writer.write_message("/joy", joy_schema, msg, log_time=t, publish_time=t, sequence=seq[0])
+            else:
+                w, x, y, z = (float(v) for v in q[k])
+                msg = {"header": {"stamp": _stamp(int(pose_stamp[k])), "frame_id": "map"},
+                       "pose": {"position": {"x": px, "y": py, "z": pz},
+                                "orientation": {"x": x, "y": y, "z": z, "w": w}}}
+                writer.write_message("/pose", pose_schema, msg, log_time=t, publish_time=t, sequence=seq[1])
+            seq[which] += 1
+        writer.finish()
+
+
+# --------------------------------------------------------------------------------------------------
 
 def main(argv: list[str] | None = None) -> int:
-    """Write both samples into ``--out`` (default: this script's folder) and print their sha256.
+    """Write the three samples into ``--out`` (default: this script's folder) and print their sha256.
 
     Parameters
     ----------
@@ -625,7 +869,9 @@ def main(argv: list[str] | None = None) -> int:
     write_helicopter_csv(csv_path, run)
     mcap_path = args.out / "joystick_session.mcap"
     write_joystick_mcap(mcap_path, joy_rng)
-    for p in (csv_path, mcap_path):
+    ros2_path = args.out / "joystick_session_ros2.mcap"
+    write_joystick_ros2_mcap(ros2_path, np.random.default_rng(SEED).spawn(2)[1])  # the same session
+    for p in (csv_path, mcap_path, ros2_path):
         digest = hashlib.sha256(p.read_bytes()).hexdigest()
         print(f"{digest}  {p.name}  ({p.stat().st_size} bytes)")
     m = step_metrics(run)

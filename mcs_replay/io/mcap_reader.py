@@ -51,6 +51,7 @@ from .message_path import (
     orientation_paths,
     parse_accessors,
     parse_message_path,
+    type_name,
 )
 
 __all__ = ["MSG", "RECORD", "iter_mcap", "mcap_info", "read_mcap_signals"]
@@ -322,7 +323,8 @@ def _describe(value: Any) -> str:
     if isinstance(value, Sequence) and not isinstance(value, str):
         return f"an array of {len(value)}"
     if field_names(value) is not None:
-        return f"an object ({type(value).__name__})"
+        name = type_name(value)
+        return f"an object ({name})" if name else "an object"
     return f"a {type(value).__name__}"
 
 

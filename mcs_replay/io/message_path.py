@@ -42,6 +42,7 @@ __all__ = [
     "orientation_paths",
     "parse_accessors",
     "parse_message_path",
+    "type_name",
 ]
 
 Accessor = str | int
@@ -286,8 +287,14 @@ def format_message_path(topic: str, accessors: Iterable[Accessor] = (),
     return raw if safe else _quote(topic) + acc
 
 
-def _type_name(value: Any) -> str | None:
-    """The schema type of a decoded ROS 2 or protobuf message, e.g. ``geometry_msgs/msg/Twist``."""
+def type_name(value: Any) -> str | None:
+    """The schema type of a decoded ROS 2 or protobuf message, e.g. ``geometry_msgs/Twist``; else None.
+
+    Parameters
+    ----------
+    value : object
+        A decoded value.
+    """
     name = getattr(type(value), "_type", None)  # mcap_ros2's message classes
     if isinstance(name, str):
         return name
@@ -312,7 +319,7 @@ def _kind(value: Any) -> str:
     if isinstance(value, Mapping):
         return "an object"
     if field_names(value) is not None:
-        name = _type_name(value)
+        name = type_name(value)
         return f"an object ({name})" if name else "an object"
     return f"a {type(value).__name__}"
 
