@@ -470,7 +470,7 @@ def numeric_paths(value: Any, *, max_array: int | None = 16,
 
 
 def orientation_paths(value: Any) -> Iterator[tuple[Accessor, ...]]:
-    """Yield the accessor tuples of every object with numeric ``x``, ``y``, ``z``, ``w`` fields.
+    """Yield the accessor tuples of every object with numeric ``x``, ``y``, ``z``, ``w`` fields, not all 0.
 
     These are the fields ``roll()``, ``pitch()`` and ``yaw()`` take (ROS 2
     ``geometry_msgs/Quaternion``, Foxglove's ``Quaternion``, JSON objects of that shape).
@@ -492,8 +492,10 @@ def orientation_paths(value: Any) -> Iterator[tuple[Accessor, ...]]:
         if kids is None:
             continue
         got = dict(kids)
-        if all(_is_number(got.get(k)) for k in ("x", "y", "z", "w")):
-            yield prefix
+        parts = [got.get(k) for k in ("x", "y", "z", "w")]
+        if all(_is_number(v) for v in parts):
+            if any(parts):  # all zeros (an unset protobuf field, say) is no rotation
+                yield prefix
             continue
         stack.extend(((*prefix, k), c) for k, c in reversed(kids))
 
