@@ -36,6 +36,7 @@ from .decode import (
     ChannelDecoder,
     Decoders,
     UndecodableChannel,
+    decode_json,
     header_stamp_ns,
     is_json_constant,
     one_line,
@@ -318,6 +319,9 @@ def _describe(value: Any) -> str:
         return f"an array of {len(value)}"
     if isinstance(value, float):
         return f"{value!r} (not finite)"
+    if isinstance(value, int):
+        s = str(value)
+        return f"the integer {s if len(s) <= 40 else s[:37] + '...'} (beyond float64)"
     if isinstance(value, bytes | bytearray):
         return f"an array of {len(value)} bytes"
     if isinstance(value, Sequence) and not isinstance(value, str):
@@ -373,6 +377,13 @@ class _Feed:
     decoder: ChannelDecoder
     targets: list[_Candidate] = field(default_factory=list)
     checked: bool = False  # a first message went through the strict walk (typed messages)
+    typed: bool = False  # ROS 2 / protobuf objects rather than JSON values (decoder.typed, looked up once)
+    decode: Any = None  # decoder.decode, looked up once
+    handle: Any = None  # handle(lt, buf, a, b, feed): the collector's method for this channel's messages
+
+    def __post_init__(self) -> None:
+        self.typed = self.decoder.typed
+        self.decode = self.decoder.decode
 
 
 def _typed_getter(accessors: tuple[Accessor, ...]) -> Any:
@@ -461,7 +472,7 @@ def read_mcap_signals(path: Path, specs: Sequence[SignalSpec], *,
                         col.too_late(ev[1], lt, n_msgs - 1)
                 feed = watch.get(ev[1])
                 if feed is not None:
-                    col.message(lt, ev[3], ev[4], ev[5], feed)
+                    feed.handle(lt, ev[3], ev[4], ev[5], feed)
             else:
                 col.record(ev[1])
     col.n_msgs, col.t_min, col.t_max = n_msgs, t_min, t_max
@@ -532,7 +543,8 @@ class _Collector:
                 except UndecodableChannel as e:
                     self.problems[ch.id] = str(e)
                 else:
-                    feed = self.watch[ch.id] = _Feed(ch.topic, decoder, checked=not decoder.typed)
+                    feed = self.watch[ch.id] = _Feed(ch.topic, decoder, checked=not decoder.typed,
+                                                     handle=self._first_message)
             if feed is not None:
                 feed.targets.append(cand)
 
@@ -563,16 +575,64 @@ class _Collector:
             return None
         return t
 
+    def _first_message(self, lt: int, buf: bytes, a: int, b: int, feed: _Feed) -> None:
+        """Choose how this channel's messages are handled (its candidates are all known now), then do it."""
+        plain = (not feed.typed and not self.header_time and feed.decode is decode_json
+                 and not any(c.quaternion for c in feed.targets))
+        feed.handle = self._json_message if plain else self.message
+        feed.handle(lt, buf, a, b, feed)
+
+    def _json_message(self, lt: int, buf: bytes, a: int, b: int, feed: _Feed) -> None:
+        """:meth:`message` for the common case, kept lean: JSON, log time, scalar selectors."""
+        topic = feed.topic
+        idx = self.topic_index.get(topic, 0)
+        self.topic_index[topic] = idx + 1
+        try:
+            msg = decode_json(buf[a + MESSAGE_DATA_OFFSET : b])
+        except ValueError as e:
+            self._fail_all(feed, feed.decoder.bad_data(e), idx, lt)
+            return
+        for cand in feed.targets:
+            if cand.error is not None:
+                continue
+            value = msg
+            try:  # the fast path; anything unusual is examined by message() below
+                for key in cand.accessors:  # type: ignore[union-attr]
+                    value = value[key]
+            except (KeyError, IndexError, TypeError):
+                value = _MISSING
+            kind = type(value)
+            if kind is float:
+                if value - value == 0.0:  # finite
+                    tv = cand.t
+                    if tv and lt < tv[-1]:
+                        cand.unsorted += 1
+                    tv.append(lt)
+                    cand.v.append(value)
+                    continue
+            elif kind is int or kind is bool:
+                try:
+                    x = float(value)
+                except OverflowError:  # an integer literal beyond float64
+                    x = math.inf
+                if math.isfinite(x):
+                    tv = cand.t
+                    if tv and lt < tv[-1]:
+                        cand.unsorted += 1
+                    tv.append(lt)
+                    cand.v.append(x)
+                    continue
+            self._values(msg, lt, lt, idx, feed, (cand,), False)  # the strict walk says what is wrong
+
     def message(self, lt: int, buf: bytes, a: int, b: int, feed: _Feed) -> None:
         """Decode one message of a watched channel and take each candidate's value from it."""
         topic = feed.topic
         idx = self.topic_index.get(topic, 0)
         self.topic_index[topic] = idx + 1
-        decoder = feed.decoder
         try:
-            msg = decoder.decode(buf[a + MESSAGE_DATA_OFFSET : b])
-        except decoder.errors as e:
-            self._fail_all(feed, decoder.bad_data(e), idx, lt)
+            msg = feed.decode(buf[a + MESSAGE_DATA_OFFSET : b])
+        except feed.decoder.errors as e:
+            self._fail_all(feed, feed.decoder.bad_data(e), idx, lt)
             return
         t = lt
         if self.header_time:
@@ -580,9 +640,18 @@ class _Collector:
             if stamp is None:
                 return
             t = stamp
-        fast = feed.checked
-        typed = decoder.typed
-        for cand in feed.targets:
+        self._values(msg, t, lt, idx, feed, feed.targets, feed.checked)
+        feed.checked = True
+
+    def _values(self, msg: Any, t: int, lt: int, idx: int, feed: _Feed, targets: Sequence[_Candidate],
+                fast: bool) -> None:
+        """Take each target's value (stamped ``t``) from one decoded message of ``feed``.
+
+        ``fast``: walk with ``[]``/``getattr`` first; else strictly (:func:`extract`) from the start.
+        """
+        topic = feed.topic
+        typed = feed.typed
+        for cand in targets:
             if cand.error is not None:
                 continue
             if cand.quaternion:
@@ -641,7 +710,6 @@ class _Collector:
                 text += "; " + numeric_hint(msg, cand.accessors, value, topic=topic,  # type: ignore[arg-type]
                                             topics=self.topics)
             cand.error = (text, idx, lt, structural)
-        feed.checked = True
 
     def _quaternion(self, cand: _Candidate, msg: Any, t: int, idx: int, lt: int, typed: bool) -> None:
         """Take the quaternion at a candidate's path, as w, x, y, z."""
