@@ -245,6 +245,7 @@ class Decoders:
 _MISSING = object()
 _STAMPS: tuple[tuple[tuple[str, ...], str, str], ...] = (
     (("header", "stamp"), "sec", "nanosec"),   # ROS 2 std_msgs/Header (and its JSON form)
+    (("header", "stamp"), "seconds", "nanos"),  # a protobuf header holding a google.protobuf.Timestamp
     (("timestamp",), "seconds", "nanos"),      # protobuf google.protobuf.Timestamp (Foxglove schemas)
     (("timestamp",), "sec", "nsec"),           # Foxglove's JSON time
     (("timestamp",), "sec", "nanosec"),        # a builtin_interfaces/Time named timestamp
@@ -261,7 +262,7 @@ def header_stamp_ns(message: Any) -> int | None:
     """The time a decoded message says it was stamped with, ns; None if it has no stamp.
 
     Looks for, in order: ``header.stamp.{sec,nanosec}`` (ROS 2 ``std_msgs/Header``,
-    or a JSON object of that shape), ``timestamp.{seconds,nanos}`` (protobuf
+    or a JSON object of that shape), ``header.stamp.{seconds,nanos}``, ``timestamp.{seconds,nanos}`` (protobuf
     ``google.protobuf.Timestamp``, as in Foxglove's schemas; an unset field
     counts as absent), ``timestamp.{sec,nsec}`` (Foxglove JSON) and
     ``timestamp.{sec,nanosec}``. Both parts must be integers.
