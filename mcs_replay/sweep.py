@@ -52,7 +52,7 @@ from .grids import (
     parse_grid_spec,
     parse_run_grid_spec,
 )
-from .io import TimeUnit
+from .io import TimeSource, TimeUnit
 from .metrics import METRICS, Metric
 from .run import NullProgress, Progress, pair_signals
 from .signals import SignalSpec
@@ -157,6 +157,8 @@ class SweepJob:
         CSV only.
     time_unit : TimeUnit
         CSV only.
+    time_source : TimeSource
+        MCAP only: stamp samples with the log_time (default) or the messages' header stamps.
     metric : str or None
         ``--metric``: the ranking metric; None: :data:`DEFAULT_METRIC`.
     jobs : int or None
@@ -186,6 +188,7 @@ class SweepJob:
     end_s: float | None = None
     time_column: str | None = None
     time_unit: TimeUnit = TimeUnit.S
+    time_source: TimeSource = TimeSource.LOG
     metric: str | None = None
     jobs: int | None = 1
     cluster: str | None = None
@@ -279,7 +282,7 @@ def _read(job: SweepJob, log: Path) -> Any:
     from .io.readers import read_signals
 
     return read_signals(log, [*job.setpoints, *job.measured], time_column=job.time_column,
-                        time_unit=job.time_unit)
+                        time_unit=job.time_unit, time_source=job.time_source)
 
 
 def _sample(job: SweepJob, log: Path, plant: Any, data: Any = None) -> _Sampled:
