@@ -140,7 +140,9 @@ class Session:
         Numbers (Hz, s).
     seed, budget, particles, jobs : int or None
         Integers.
-    time_column, time_unit, plant, mode, mode_compare, metric, params, bounds, noise : str or None
+    time_column, time_unit, time_source, plant, mode, mode_compare, metric, params, bounds, noise : str or None
+        Strings as the flags take them.
+    cluster : str or None
         Strings as the flags take them.
     plant_params, out, rrd, table, summary, json : Path or None
         Paths, resolved against the file's folder.
@@ -159,6 +161,7 @@ class Session:
     end: float | None = None
     time_column: str | None = None
     time_unit: str | None = None
+    time_source: str | None = None
     plant: str | None = None
     mode: str | None = None
     mode_compare: str | None = None
@@ -173,6 +176,7 @@ class Session:
     budget: int | None = None
     particles: int | None = None
     jobs: int | None = None
+    cluster: str | None = None
     segment: float | None = None
     out: Path | None = None
     rrd: Path | None = None
