@@ -140,9 +140,9 @@ class Session:
         Numbers (Hz, s).
     seed, budget, particles, jobs : int or None
         Integers.
-    time_column, time_unit, time_source, plant, mode, mode_compare, metric, params, bounds, noise : str or None
+    time_column, time_unit, time_source, plant, mode, mode_compare : str or None
         Strings as the flags take them.
-    cluster : str or None
+    metric, params, bounds, noise, cluster : str or None
         Strings as the flags take them.
     plant_params, out, rrd, table, summary, json : Path or None
         Paths, resolved against the file's folder.
