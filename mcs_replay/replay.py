@@ -61,6 +61,10 @@ class ReplayJob:
         CSV only.
     out, rrd, table : Path or None
         The MCAP, Rerun and CSV outputs.
+    recover : bool
+        ``--recover``: process the intact part of a damaged MCAP.
+    skip_bad : bool
+        ``--skip-bad``: drop non-finite samples instead of stopping.
     """
 
     log: Path
@@ -80,6 +84,8 @@ class ReplayJob:
     out: Path | None = None
     rrd: Path | None = None
     table: Path | None = None
+    recover: bool = False
+    skip_bad: bool = False
 
 
 @dataclass(frozen=True, eq=False)
@@ -288,7 +294,10 @@ def run_replay_job(job: ReplayJob, *, command_line: Sequence[str] = (),
     _check_outputs(job)
     progress.stage(f"reading {job.log}")
     specs = [*job.setpoints, *job.measured]
-    log = read_signals(job.log, specs, time_column=job.time_column, time_unit=job.time_unit)
+    log = read_signals(job.log, specs, time_column=job.time_column, time_unit=job.time_unit,
+                       recover=job.recover, skip_bad=job.skip_bad)
+    for note in log.notes:
+        progress.info(note)
     n_sp = len(job.setpoints)
     named = plant.name_setpoints(pair_signals(log.signals[:n_sp], log.signals[n_sp:]), setpoint_mode)
     rate = float(job.rate_hz) if job.rate_hz is not None else plant.rate_hz
@@ -368,7 +377,7 @@ def _write_mcap(job: ReplayJob, log: Any, plant: Any, runs: Sequence[Run], named
             tmp, result, input_path=job.log if log.format is LogFormat.MCAP else None,
             command_line=list(command_line), version=__version__,
             extra_metadata={"input": str(job.log), "input_format": log.format.value, "command": "replay"},
-            extra_channels=extra, extra_records=[("mcs_replay.metrics", metrics)])
+            extra_channels=extra, extra_records=[("mcs_replay.metrics", metrics)], recover=job.recover)
 
 
 def _check_outputs(job: ReplayJob) -> None:

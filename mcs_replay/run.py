@@ -89,6 +89,10 @@ class FilterJob:
         ``-o``: ``.mcap`` or ``.csv``.
     rrd : Path or None
         ``--rrd``.
+    recover : bool
+        ``--recover``: process the intact part of a damaged MCAP.
+    skip_bad : bool
+        ``--skip-bad``: drop non-finite samples instead of stopping.
     """
 
     log: Path
@@ -102,6 +106,8 @@ class FilterJob:
     time_unit: TimeUnit = TimeUnit.S
     out: Path | None = None
     rrd: Path | None = None
+    recover: bool = False
+    skip_bad: bool = False
 
 
 @dataclass(frozen=True)
@@ -198,7 +204,8 @@ def run_filter_job(job: FilterJob, *, command_line: Sequence[str] = (),
     _check_outputs(job)
     say(f"reading {job.log}")
     specs = [*job.setpoints, *job.measured]
-    log = read_signals(job.log, specs, time_column=job.time_column, time_unit=job.time_unit)
+    log = read_signals(job.log, specs, time_column=job.time_column, time_unit=job.time_unit,
+                       recover=job.recover, skip_bad=job.skip_bad)
     n_sp = len(job.setpoints)
     pairs = pair_signals(log.signals[:n_sp], log.signals[n_sp:])
     say("filtering")
@@ -244,4 +251,4 @@ def _write_out(job: FilterJob, log: LogSignals, result: PipelineResult,
             write_augmented_mcap(
                 tmp, result, input_path=job.log if log.format is LogFormat.MCAP else None,
                 command_line=list(command_line), version=__version__,
-                extra_metadata={"input": str(job.log), "input_format": log.format.value})
+                extra_metadata={"input": str(job.log), "input_format": log.format.value}, recover=job.recover)

@@ -9,8 +9,8 @@ import typer
 
 from ..io import TimeUnit
 
-__all__ = ["FilterOpt", "MeasuredOpt", "ProgressBar", "RateOpt", "SetpointOpt", "Stages", "TimeColumnOpt",
-           "TimeUnitOpt",
+__all__ = ["FilterOpt", "MeasuredOpt", "ProgressBar", "RateOpt", "RecoverOpt", "SetpointOpt", "SkipBadOpt",
+           "Stages", "TimeColumnOpt", "TimeUnitOpt",
            "console", "err", "fmt"]
 
 
@@ -172,3 +172,9 @@ TimeColumnOpt = Annotated[str | None, typer.Option(
 TimeUnitOpt = Annotated[TimeUnit, typer.Option("--time-unit", help="CSV: the time column's unit.")]
 
 
+RecoverOpt = Annotated[bool, typer.Option(
+    "--recover", help="MCAP: if the log is damaged (truncated, corrupt), process the intact part -- every "
+    "message before the damage -- and say what was lost, instead of stopping.")]
+SkipBadOpt = Annotated[bool, typer.Option(
+    "--skip-bad", help="Drop non-finite samples (NaN, inf, empty cells, JSON null) and count them, instead "
+    "of stopping at the first.")]

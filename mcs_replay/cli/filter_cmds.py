@@ -10,7 +10,18 @@ import typer
 
 from ..io import TimeUnit
 from .app import State, app
-from .common import FilterOpt, MeasuredOpt, RateOpt, SetpointOpt, Stages, TimeColumnOpt, TimeUnitOpt, console
+from .common import (
+    FilterOpt,
+    MeasuredOpt,
+    RateOpt,
+    RecoverOpt,
+    SetpointOpt,
+    SkipBadOpt,
+    Stages,
+    TimeColumnOpt,
+    TimeUnitOpt,
+    console,
+)
 
 
 def _filter_summary_rows(result: Any) -> list[tuple[str, str, str, str, str]]:
@@ -50,17 +61,20 @@ def info(
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON document.")] = False,
     time_column: TimeColumnOpt = None,
     time_unit: TimeUnitOpt = TimeUnit.S,
+    recover: RecoverOpt = False,
 ) -> None:
     """List a log's channels or columns, counts, duration, rates and numeric selectors."""
     import json
 
     from ..io.readers import log_info
 
-    data = log_info(log, time_column=time_column, time_unit=time_unit)
+    data = log_info(log, time_column=time_column, time_unit=time_unit, recover=recover)
     if as_json:
         typer.echo(json.dumps(data, indent=2, default=str))
         return
     _print_info(data)
+    if data.get("recovery"):
+        typer.echo(f"mcs-replay: damaged log (--recover): {data['recovery']['note']}", err=True)
 
 
 def _print_info(data: dict) -> None:
@@ -114,6 +128,8 @@ def filter_(
     rrd: Annotated[Path | None, typer.Option("--rrd", help="A Rerun recording to write.")] = None,
     time_column: TimeColumnOpt = None,
     time_unit: TimeUnitOpt = TimeUnit.S,
+    recover: RecoverOpt = False,
+    skip_bad: SkipBadOpt = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress on stderr.")] = False,
 ) -> None:
     """Sample setpoints causally onto the control grid and run reference generators on them.
@@ -132,7 +148,7 @@ def filter_(
         log=log, setpoints=[parse_signal_spec(s) for s in setpoint],
         measured=[parse_signal_spec(m) for m in measured or []],
         filters=parse_filter_specs(filters), rate_hz=rate, start_s=start, end_s=end,
-        time_column=time_column, time_unit=time_unit, out=out, rrd=rrd)
+        time_column=time_column, time_unit=time_unit, out=out, rrd=rrd, recover=recover, skip_bad=skip_bad)
     stages = Stages(quiet)
     try:
         report = run_filter_job(job, command_line=["mcs-replay", *State.argv], progress=stages)

@@ -9,7 +9,17 @@ import typer
 
 from ..io import TimeUnit
 from .app import State, app
-from .common import MeasuredOpt, SetpointOpt, Stages, TimeColumnOpt, TimeUnitOpt, console, fmt
+from .common import (
+    MeasuredOpt,
+    RecoverOpt,
+    SetpointOpt,
+    SkipBadOpt,
+    Stages,
+    TimeColumnOpt,
+    TimeUnitOpt,
+    console,
+    fmt,
+)
 
 
 @app.command()
@@ -45,6 +55,8 @@ def replay(
     out: Annotated[Path | None, typer.Option("-o", "--out", help="An augmented MCAP to write.")] = None,
     time_column: TimeColumnOpt = None,
     time_unit: TimeUnitOpt = TimeUnit.S,
+    recover: RecoverOpt = False,
+    skip_bad: SkipBadOpt = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress on stderr.")] = False,
 ) -> None:
     """Replay a log's setpoints through a plant model and controllers; score every run.
@@ -66,7 +78,7 @@ def replay(
         measured=[parse_signal_spec(m) for m in measured or []], plant=plant, setpoint_mode=setpoint_mode,
         runs=list(runs or []), mode=mode, noise=parse_noise(noise, seed), plant_params=plant_params,
         rate_hz=rate, start_s=start, end_s=end, time_column=time_column, time_unit=time_unit,
-        out=out, rrd=rrd, table=table)
+        out=out, rrd=rrd, table=table, recover=recover, skip_bad=skip_bad)
     stages = Stages(quiet)
     try:
         report = run_replay_job(job, command_line=["mcs-replay", *State.argv], progress=stages)

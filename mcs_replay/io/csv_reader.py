@@ -42,15 +42,44 @@ def _time_column(path: Path, cols: list[str], time_column: str | None) -> str:
                      "name one with --time-column", source=str(path))
 
 
-def _numeric(path: Path, frame: pd.DataFrame, col: str) -> np.ndarray:
+_NON_FINITE_WORDS = {"nan", "+nan", "-nan", "inf", "+inf", "-inf", "infinity", "+infinity", "-infinity",
+                     "na", "n/a", "null", "none", "#n/a", "<na>"}
+
+
+def _raw_column(path: Path, col: str) -> pd.Series:
+    """A column's cells as written in the file (pandas turns ``nan``, ``NA``, ... into NaN)."""
+    try:
+        return pd.read_csv(path, usecols=[col], dtype=str, keep_default_na=False, low_memory=False)[col]
+    except (pd.errors.ParserError, ValueError, KeyError, UnicodeDecodeError):  # pragma: no cover
+        return pd.Series([], dtype=str)
+
+
+def _numeric(path: Path, frame: pd.DataFrame, col: str, *, t_ns: np.ndarray | None = None,
+             skip_bad: bool = False) -> np.ndarray:
+    """A column as float64; a cell that is not a finite number is an error (naming row and time).
+
+    With ``skip_bad`` empty and non-finite cells (``nan``, ``inf``, ``NA``, ...) are NaN in the
+    result instead; text that is no number at all is still an error.
+    """
     raw = frame[col]
     values = pd.to_numeric(raw, errors="coerce").to_numpy(dtype=np.float64)
     bad = ~np.isfinite(values)
     if bad.any():
-        i = int(np.flatnonzero(bad)[0])
-        cell = raw.iloc[i]
-        what = "is empty" if pd.isna(cell) else f"is not a finite number: {str(cell)!r}"
-        raise InputError(f"column {col!r} {what}", source=str(path), where=f"row {i + 2}")
+        idx = np.flatnonzero(bad)
+        texts = _raw_column(path, col)
+        cells = [str(texts.iloc[i]) if i < len(texts) else "?" for i in idx.tolist()] if len(texts) \
+            else ["?"] * idx.size
+        words = pd.Series(cells, dtype=str).str.strip().str.lower()
+        missing = (words.isin(_NON_FINITE_WORDS) | (words == "")).to_numpy()
+        stop = idx if not skip_bad else idx[~missing]
+        if stop.size:
+            j = int(np.searchsorted(idx, stop[0]))
+            i, text = int(stop[0]), cells[j]
+            what = "is empty" if not text.strip() else f"is not a finite number: {text!r}"
+            when = "" if t_ns is None else f" (t = {(int(t_ns[i]) - int(t_ns[0])) / 1e9:.6g} s)"
+            hint = "; --skip-bad drops such samples" if missing[j] and not skip_bad else ""
+            raise InputError(f"column {col!r} {what}{when}{hint}", source=str(path), where=f"row {i + 2}")
+        values = np.where(bad, np.nan, values)
     return values
 
 
@@ -89,7 +118,7 @@ def _columns_of(path: Path, spec: SignalSpec, cols: list[str]) -> list[str]:
 
 
 def read_csv_signals(path: Path, specs: Sequence[SignalSpec], *, time_column: str | None = None,
-                     time_unit: TimeUnit = TimeUnit.S) -> LogSignals:
+                     time_unit: TimeUnit = TimeUnit.S, skip_bad: bool = False) -> LogSignals:
     """Read the columns named by ``specs`` from a CSV file.
 
     Parameters
@@ -103,11 +132,15 @@ def read_csv_signals(path: Path, specs: Sequence[SignalSpec], *, time_column: st
         The time column; default the first of ``t``, ``time``, ``timestamp``.
     time_unit : TimeUnit
         The time column's unit; default seconds.
+    skip_bad : bool
+        Drop a signal's rows whose cell is empty or not finite (``nan``, ``inf``), counted in a
+        note, instead of raising. The time column must still be complete.
 
     Returns
     -------
     LogSignals
-        One signal per spec, in order; row timestamps in int64 ns.
+        One signal per spec, in order; row timestamps in int64 ns. Rows with equal
+        timestamps are kept in file order (the last one wins in the hold).
 
     Raises
     ------
@@ -129,24 +162,39 @@ def read_csv_signals(path: Path, specs: Sequence[SignalSpec], *, time_column: st
     t_ns = _times_ns(path, frame, tcol, time_unit)
     columns: dict[str, np.ndarray] = {}
     signals = []
+    notes: list[str] = []
     for s in specs:
         for c in needs[s]:
             if c not in columns:
-                columns[c] = _numeric(path, frame, c)
+                columns[c] = _numeric(path, frame, c, t_ns=t_ns, skip_bad=skip_bad)
+        keep = np.ones(t_ns.shape, dtype=bool)
+        for c in needs[s]:
+            keep &= np.isfinite(columns[c])
+        rows = np.flatnonzero(~keep)
+        if rows.size:
+            if rows.size == keep.size:
+                raise InputError("every cell is empty or not finite (--skip-bad)", source=str(path),
+                                 where=f"signal {s.text or s.name!r}")
+            notes.append(f"{s.name}: {rows.size} row(s) with an empty or non-finite cell dropped "
+                         f"(--skip-bad); the first: row {int(rows[0]) + 2} "
+                         f"(t = {(t_ns[rows[0]] - t_ns[0]) / 1e9:.6g} s)")
+        s_t = t_ns if not rows.size else t_ns[keep]
         if s.transform is None:
-            values = columns[s.selector]
+            values = columns[s.selector][keep] if rows.size else columns[s.selector]
         else:
-            raw = np.column_stack([columns[c] for c in needs[s]]) if s.transform.takes_quaternion \
-                else columns[needs[s][0]]
+            raw = np.column_stack([columns[c][keep] for c in needs[s]]) if s.transform.takes_quaternion \
+                else columns[needs[s][0]][keep]
             try:
                 values = apply_transform(s.transform, raw)
             except SelectorError as e:
                 i = int(e.where.split()[-1]) if e.where and e.where.startswith("sample ") else None
+                if i is not None and rows.size:
+                    i = int(np.flatnonzero(keep)[i])
                 raise e.at(source=str(path)) if i is None else SelectorError(
                     e.message, source=str(path), where=f"row {i + 2}, signal {s.text or s.name!r}") from None
-        signals.append(Signal(s.name, t_ns, values * s.scale, source=f"{path}:{s.selector}"))
+        signals.append(Signal(s.name, s_t, values * s.scale, source=f"{path}:{s.selector}"))
     return LogSignals(path=path, format=LogFormat.CSV, start_ns=int(t_ns[0]), end_ns=int(t_ns[-1]),
-                      signals=tuple(signals))
+                      signals=tuple(signals), notes=notes)
 
 
 def csv_info(path: Path, *, time_column: str | None = None, time_unit: TimeUnit = TimeUnit.S) -> dict:

@@ -410,7 +410,7 @@ def iter_mcap(path: Path, *, source: str | None = None, recover: Recovery | None
 
 def _records(f: Any, size: int, src: str, rec: Recovery | None) -> Iterator[tuple]:
     """The loop of :func:`iter_mcap`; damage is raised as :class:`_Damage`."""
-    from mcap.records import DataEnd
+    from mcap.records import Channel, DataEnd, Schema
 
     corrupt = _corrupt_errors()
     classes = _record_classes()
@@ -512,7 +512,27 @@ def _records(f: Any, size: int, src: str, rec: Recovery | None) -> Iterator[tupl
                 if chunk.uncompressed_crc == 0:
                     unprotected.add("a chunk without CRC")
             yield (RECORD, chunk, offset, in_summary)
-            yield from _chunk_records(data, offset, in_summary, where)
+            n = len(data)
+            cpos = 0
+            try:  # the chunk's records (inline: this loop runs once per message)
+                while cpos < n:
+                    cop, clen = hdr_unpack(data, cpos)
+                    end = cpos + 9 + clen
+                    if end > n:
+                        raise struct.error(f"record at {cpos} runs past the chunk's end")
+                    if cop == _OP_MESSAGE:
+                        if clen < 22:
+                            raise struct.error(f"message record at {cpos} is too short")
+                        ch, _seq, lt = msg_unpack(data, cpos + 9)
+                        yield (MSG, ch, lt, data, cpos, end)
+                    elif cop == _OP_SCHEMA:
+                        yield (RECORD, _read_inner(Schema, data, cpos, end), offset, in_summary)
+                    elif cop == _OP_CHANNEL:
+                        yield (RECORD, _read_inner(Channel, data, cpos, end), offset, in_summary)
+                    cpos = end
+            except corrupt as e:
+                raise _Damage(f"corrupt record at byte {cpos} of the chunk's uncompressed data: "
+                              f"{type(e).__name__}: {e}", offset, where=where) from None
             continue
         cls = classes.get(op)
         if cls is None:  # unknown opcode: skipped, as the specification says
@@ -591,36 +611,6 @@ def _frame_chunk(data: bytes, rec: Recovery, where: str, offset: int) -> None:
         rec.first_log_time = lo
 
 
-def _chunk_records(data: bytes, offset: int, in_summary: bool, where: str) -> Iterator[tuple]:
-    """The messages, schemas and channels of one decompressed chunk, in order."""
-    from mcap.records import Channel, Schema
-
-    corrupt = _corrupt_errors()
-    hdr_unpack = _HDR.unpack_from
-    msg_unpack = _MSG_HEAD.unpack_from
-    n = len(data)
-    pos = 0
-    try:
-        while pos < n:
-            op, length = hdr_unpack(data, pos)
-            end = pos + 9 + length
-            if end > n:
-                raise struct.error(f"record at {pos} runs past the chunk's end")
-            if op == _OP_MESSAGE:
-                if length < 22:
-                    raise struct.error(f"message record at {pos} is too short")
-                ch, _seq, lt = msg_unpack(data, pos + 9)
-                yield (MSG, ch, lt, data, pos, end)
-            elif op == _OP_SCHEMA:
-                yield (RECORD, _read_inner(Schema, data, pos, end), offset, in_summary)
-            elif op == _OP_CHANNEL:
-                yield (RECORD, _read_inner(Channel, data, pos, end), offset, in_summary)
-            pos = end
-    except corrupt as e:
-        raise _Damage(f"corrupt record at byte {pos} of the chunk's uncompressed data: "
-                      f"{type(e).__name__}: {e}", offset, where=where) from None
-
-
 # ---------------------------------------------------------------------------------------------
 # JSON decoding
 
@@ -697,6 +687,8 @@ class _Candidate:
     v: array = field(default_factory=lambda: array("d"))
     error: tuple[str, int, int, bool] | None = None  # (message, index on topic, log_time, selector problem)
     unsorted: int = 0
+    skipped: int = 0  # non-finite values dropped (skip_bad)
+    first_skipped: tuple[int, int, str] | None = None  # (index on topic, log_time, what)
 
 
 def _encoding_problem(channel: Any, schemas: dict[int, Any]) -> str | None:
@@ -712,7 +704,8 @@ def _encoding_problem(channel: Any, schemas: dict[int, Any]) -> str | None:
     return None
 
 
-def read_mcap_signals(path: Path, specs: Sequence[SignalSpec]) -> LogSignals:
+def read_mcap_signals(path: Path, specs: Sequence[SignalSpec], *, recover: bool = False,
+                      skip_bad: bool = False) -> LogSignals:
     """Read the signals named by ``specs`` from a JSON-encoded MCAP file, in one streaming pass.
 
     Only messages on the channels a selector names are decoded (``json.loads`` of
@@ -728,6 +721,12 @@ def read_mcap_signals(path: Path, specs: Sequence[SignalSpec]) -> LogSignals:
     specs : sequence of SignalSpec
         The signals; selectors are message paths (``/joy.axes[1]``), see
         :mod:`mcs_replay.io.message_path`.
+    recover : bool
+        Read the intact part of a damaged file (see :func:`iter_mcap`) instead of
+        raising; a note says where the damage is and what was lost.
+    skip_bad : bool
+        Drop non-finite values (``NaN``/``Infinity`` tokens, ``null``, integers beyond
+        float64) instead of raising; a note counts them per signal.
 
     Returns
     -------
@@ -750,11 +749,12 @@ def read_mcap_signals(path: Path, specs: Sequence[SignalSpec]) -> LogSignals:
     """
     path = Path(path)
     src = str(path)
-    col = _Collector(list(specs), src)
+    col = _Collector(list(specs), src, skip_bad=skip_bad)
     watch = col.watch  # filled in place as channels appear
     n_msgs, t_min, t_max = 0, _NO_TIME, -1
+    rec = Recovery() if recover else None
     with paused_gc():
-        for ev in iter_mcap(path, source=src):
+        for ev in iter_mcap(path, source=src, recover=rec):
             if ev[0] == MSG:
                 lt = ev[2]
                 n_msgs += 1
@@ -770,15 +770,19 @@ def read_mcap_signals(path: Path, specs: Sequence[SignalSpec]) -> LogSignals:
             else:
                 col.record(ev[1])
     col.n_msgs, col.t_min, col.t_max = n_msgs, t_min, t_max
-    return col.result(path)
+    out = col.result(path)
+    if rec is not None and rec.damaged:
+        out.notes.append(f"damaged log (--recover): {rec.note()}")
+    return out
 
 
 class _Collector:
     """The state of one :func:`read_mcap_signals` pass."""
 
-    def __init__(self, specs: list[SignalSpec], src: str):
+    def __init__(self, specs: list[SignalSpec], src: str, *, skip_bad: bool = False):
         self.specs = specs
         self.src = src
+        self.skip_bad = skip_bad
         # a quoted topic is fixed by the selector; a raw one is resolved against the channels seen
         self.quoted = [parse_message_path(s.selector) if s.selector.strip().startswith('"') else None
                        for s in specs]
@@ -880,6 +884,11 @@ class _Collector:
                 except SelectorError as e:
                     cand.error = (e.message, idx, lt, True)
                     continue
+            if self.skip_bad and (value is None or isinstance(value, _Constant | float)):
+                cand.skipped += 1
+                if cand.first_skipped is None:
+                    cand.first_skipped = (idx, lt, _describe(value))
+                continue
             cand.error = (f"the value at {format_message_path(topic, cand.accessors, self.topics)} is "
                           f"{_describe(value)}, not a finite number", idx, lt, False)
 
@@ -914,6 +923,14 @@ class _Collector:
                                 f"(t = {(lt - self.t_min) / 1e9:.6g} s)")
             t = np.frombuffer(cand.t, dtype=np.int64).copy()
             v = np.frombuffer(cand.v, dtype=np.float64) * float(s.scale)
+            if cand.skipped:
+                idx, lt, what = cand.first_skipped  # type: ignore[misc]
+                if t.size == 0:
+                    raise InputError(f"every value on {cand.topic} is non-finite (--skip-bad dropped "
+                                     f"{cand.skipped}); the first: {what}", source=src, where=where)
+                notes.append(f"{s.name}: {cand.skipped} non-finite sample(s) dropped (--skip-bad); the "
+                             f"first: message {idx} on {cand.topic} at t = {(lt - self.t_min) / 1e9:.6g} s "
+                             f"is {what}")
             if t.size == 0:
                 raise InputError(f"no message on {cand.topic}", source=src, where=where)
             if cand.unsorted:
@@ -969,7 +986,7 @@ def _fields(topic: str, samples: list[bytes], topics: list[str]) -> tuple[list[s
     return [format_message_path(topic, p, topics) for p in seen], notes
 
 
-def mcap_info(path: Path) -> dict:
+def mcap_info(path: Path, *, recover: bool = False) -> dict:
     """Describe an MCAP file: header, span, channels with counts and rates, selectable fields.
 
     One streaming pass; works on any valid MCAP (chunked or not, with or without
@@ -981,11 +998,15 @@ def mcap_info(path: Path) -> dict:
     ----------
     path : Path
         The MCAP file.
+    recover : bool
+        Describe the intact part of a damaged file (see :func:`iter_mcap`) instead of raising.
 
     Returns
     -------
     dict
-        JSON-serializable: ``path``, ``format`` (``"mcap"``), ``file_size``, ``profile``,
+        JSON-serializable: ``path``, ``format`` (``"mcap"``), ``file_size``, ``recovery`` (None, or
+        what ``--recover`` found: ``note``, ``damage_offset``, ``bytes_lost``, ``messages_lost``),
+        ``profile``,
         ``library``, ``message_count``, ``start_ns``, ``end_ns`` (None without messages),
         ``duration_s``, ``chunk_count``, ``compression`` (list), ``channels`` (list of dicts:
         ``id``, ``topic``, ``message_encoding``, ``schema_id``, ``schema_name``, ``schema_encoding``,
@@ -1010,8 +1031,9 @@ def mcap_info(path: Path) -> dict:
     metadata: list[dict] = []
     n_chunks = 0
     compressions: set[str] = set()
+    recovery = Recovery() if recover else None
     with paused_gc():
-        for ev in iter_mcap(path, source=src):
+        for ev in iter_mcap(path, source=src, recover=recovery):
             if ev[0] == MSG:
                 _, ch_id, lt, buf, a, b = ev
                 st = stats.get(ch_id)
@@ -1091,5 +1113,9 @@ def mcap_info(path: Path) -> dict:
         "channels": out_channels,
         "attachments": attachments,
         "metadata": metadata,
+        "recovery": None if recovery is None or not recovery.damaged else {
+            "note": recovery.note(), "damage_offset": recovery.offset,
+            "bytes_lost": 0 if recovery.data_intact else recovery.size - recovery.offset,
+            "messages_lost": recovery.messages_lost},
     }
 

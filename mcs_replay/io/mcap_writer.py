@@ -584,8 +584,8 @@ def _summary_ids(path: Path) -> tuple[int, int] | None:
     return max(schemas, default=0), max(channels, default=0)
 
 
-def _input_ids(path: Path, src: str | None, *, use_summary: bool = True) -> _InputIds:
-    from .mcap_reader import MSG, iter_mcap
+def _input_ids(path: Path, src: str | None, *, use_summary: bool = True, recover: bool = False) -> _InputIds:
+    from .mcap_reader import MSG, Recovery, iter_mcap
 
     profile, library = _first_header(path, src)
     if use_summary:
@@ -593,7 +593,7 @@ def _input_ids(path: Path, src: str | None, *, use_summary: bool = True) -> _Inp
         if ids is not None:
             return _InputIds(profile, library, ids[0], ids[1], True)
     max_schema = max_channel = 0
-    for ev in iter_mcap(path, source=src):
+    for ev in iter_mcap(path, source=src, recover=Recovery() if recover else None):
         if ev[0] == MSG:
             if ev[1] > max_channel:
                 max_channel = ev[1]
@@ -620,7 +620,8 @@ def write_augmented_mcap(out_path: Path, result: PipelineResult, *, input_path: 
                          extra_metadata: Mapping[str, str] | None = None,
                          compression: str = "zstd", chunk_size: int = 1 << 20,
                          extra_channels: Sequence[ExtraChannel] = (),
-                         extra_records: Sequence[tuple[str, Mapping[str, str]]] = ()) -> int:
+                         extra_records: Sequence[tuple[str, Mapping[str, str]]] = (),
+                         recover: bool = False) -> int:
     """Write ``out_path``: the input MCAP's records unchanged plus the pipeline's results as new channels.
 
     The input is streamed once (twice if its summary does not list every schema
@@ -664,6 +665,11 @@ def write_augmented_mcap(out_path: Path, result: PipelineResult, *, input_path: 
         More per-tick channels (on the same ticks), after the filter channels; NaN is written as null.
     extra_records : sequence of (str, mapping)
         More metadata records, as (name, metadata).
+    recover : bool
+        If the input is damaged, copy its intact records (every one before the
+        damage; see :func:`~mcs_replay.io.mcap_reader.iter_mcap`) and add a metadata
+        record ``mcs_replay.recovery`` saying where the damage is and what was
+        lost; the output is a valid MCAP. Without it a damaged input is an error.
 
     Returns
     -------
@@ -682,25 +688,25 @@ def write_augmented_mcap(out_path: Path, result: PipelineResult, *, input_path: 
     out_path = Path(out_path)
     src = None if input_path is None else str(input_path)
     with paused_gc():
-        ids = None if input_path is None else _input_ids(Path(input_path), src)
+        ids = None if input_path is None else _input_ids(Path(input_path), src, recover=recover)
         try:
             return _write(out_path, result, input_path, src, ids, command_line, version, extra_metadata,
-                          compression, chunk_size, extra_channels, extra_records)
+                          compression, chunk_size, extra_channels, extra_records, recover)
         except _SummaryWrong:
             assert input_path is not None
-            ids = _input_ids(Path(input_path), src, use_summary=False)
+            ids = _input_ids(Path(input_path), src, use_summary=False, recover=recover)
             return _write(out_path, result, input_path, src, ids, command_line, version, extra_metadata,
-                          compression, chunk_size, extra_channels, extra_records)
+                          compression, chunk_size, extra_channels, extra_records, recover)
 
 
 def _write(out_path: Path, result: PipelineResult, input_path: Path | None, src: str | None,
            ids: _InputIds | None, command_line: Sequence[str], version: str,
            extra_metadata: Mapping[str, str] | None, compression: str, chunk_size: int,
            extra_channels: Sequence[ExtraChannel] = (),
-           extra_records: Sequence[tuple[str, Mapping[str, str]]] = ()) -> int:
+           extra_records: Sequence[tuple[str, Mapping[str, str]]] = (), recover: bool = False) -> int:
     from mcap.records import Attachment, Channel, Metadata, Schema
 
-    from .mcap_reader import MSG, iter_mcap
+    from .mcap_reader import MSG, Recovery, iter_mcap
 
     schema_id = 1 if ids is None else ids.max_schema + 1
     first_channel = 1 if ids is None else ids.max_channel + 1
@@ -758,7 +764,8 @@ def _write(out_path: Path, result: PipelineResult, input_path: Path | None, src:
             if input_path is not None:
                 summary_schemas: dict[int, Any] = {}
                 summary_channels: dict[int, Any] = {}
-                for ev in iter_mcap(Path(input_path), source=src):
+                recovery = Recovery() if recover else None
+                for ev in iter_mcap(Path(input_path), source=src, recover=recovery):
                     if ev[0] == MSG:
                         _, ch, lt, buf, a, b = ev
                         if lt > ticks.next_t:  # ticks before this message go first
@@ -792,6 +799,8 @@ def _write(out_path: Path, result: PipelineResult, input_path: Path | None, src:
                     out.schemas.setdefault(k, s)
                 for k, c in summary_channels.items():
                     out.channels.setdefault(k, c)
+                if recovery is not None and recovery.damaged:
+                    out.add_metadata(Metadata(name="mcs_replay.recovery", metadata=recovery.metadata()))
             ticks.before(_NEVER + 1)  # the rest
             out.finish()
             return out.n_messages

@@ -47,8 +47,12 @@ def detect_format(path: Path) -> LogFormat:
 
 
 def read_signals(path: Path, specs: Sequence[SignalSpec], *, time_column: str | None = None,
-                 time_unit: TimeUnit = TimeUnit.S) -> LogSignals:
+                 time_unit: TimeUnit = TimeUnit.S, recover: bool = False,
+                 skip_bad: bool = False) -> LogSignals:
     """Read the signals named by ``specs`` from a log of any known format.
+
+    Every value handed back is finite. Samples that share a timestamp are kept
+    in file order (the last one wins in the zero-order hold); a note counts them.
 
     Parameters
     ----------
@@ -60,18 +64,72 @@ def read_signals(path: Path, specs: Sequence[SignalSpec], *, time_column: str | 
         CSV only: the time column.
     time_unit : TimeUnit
         CSV only: the time column's unit.
+    recover : bool
+        MCAP only: read the intact part of a damaged file (every message before
+        the damage) instead of raising; a note says what was lost.
+    skip_bad : bool
+        Drop non-finite samples (NaN, infinities, empty cells, JSON null, a
+        scale that overflows float64) instead of raising; a note counts them.
+
+    Raises
+    ------
+    InputError
+        If the log cannot be read, or (without ``skip_bad``) a selected value is
+        not a finite number: the message names the signal and the time.
     """
     fmt = detect_format(path)
-    if fmt is LogFormat.MCAP:
-        from .mcap_reader import read_mcap_signals
+    import numpy as np
 
-        return read_mcap_signals(Path(path), specs)
-    from .csv_reader import read_csv_signals
+    with np.errstate(over="ignore", invalid="ignore"):  # a scale's overflow is reported below
+        if fmt is LogFormat.MCAP:
+            from .mcap_reader import read_mcap_signals
 
-    return read_csv_signals(Path(path), specs, time_column=time_column, time_unit=time_unit)
+            log = read_mcap_signals(Path(path), specs, recover=recover, skip_bad=skip_bad)
+        else:
+            from .csv_reader import read_csv_signals
+
+            log = read_csv_signals(Path(path), specs, time_column=time_column, time_unit=time_unit,
+                                   skip_bad=skip_bad)
+    return _checked(log, specs, skip_bad)
 
 
-def log_info(path: Path, *, time_column: str | None = None, time_unit: TimeUnit = TimeUnit.S) -> dict:
+def _checked(log: LogSignals, specs: Sequence[SignalSpec], skip_bad: bool) -> LogSignals:
+    """Refuse (or drop) values a scale made non-finite; note duplicate timestamps."""
+    import numpy as np
+
+    from ..signals import Signal
+
+    signals = []
+    for sig, spec in zip(log.signals, specs, strict=True):
+        bad = ~np.isfinite(sig.values)
+        if bad.any():
+            k = int(np.flatnonzero(bad)[0])
+            t = (int(sig.t_ns[k]) - log.start_ns) / 1e9
+            if not skip_bad:
+                raise InputError(f"the value times the scale {spec.scale:g} is {sig.values[k]!r}: beyond "
+                                 f"float64 (sample {k}, t = {t:.6g} s); use a smaller scale, or --skip-bad",
+                                 source=str(log.path), where=f"signal {sig.name}")
+            log.notes.append(f"{sig.name}: {int(bad.sum())} sample(s) dropped (--skip-bad): times the scale "
+                             f"{spec.scale:g} they are beyond float64; the first at t = {t:.6g} s")
+            sig = Signal(sig.name, sig.t_ns[~bad], sig.values[~bad], sig.source)
+            if len(sig) == 0:
+                raise InputError("every sample was dropped as not finite (--skip-bad)", source=str(log.path),
+                                 where=f"signal {sig.name}")
+        dups = int(np.count_nonzero(np.diff(sig.t_ns) == 0))
+        if dups:
+            k = int(np.flatnonzero(np.diff(sig.t_ns) == 0)[0])
+            log.notes.append(f"{sig.name}: {dups} sample(s) share the timestamp of the one before (the first "
+                             f"at t = {(int(sig.t_ns[k]) - log.start_ns) / 1e9:.6g} s); "
+                             "the last one in the file wins")
+        signals.append(sig)
+    if all(a is b for a, b in zip(signals, log.signals, strict=True)):
+        return log
+    return LogSignals(path=log.path, format=log.format, start_ns=log.start_ns, end_ns=log.end_ns,
+                      signals=tuple(signals), notes=log.notes)
+
+
+def log_info(path: Path, *, time_column: str | None = None, time_unit: TimeUnit = TimeUnit.S,
+             recover: bool = False) -> dict:
     """Describe a log: its streams, counts, span, rates and the numeric fields usable as selectors.
 
     Parameters
@@ -82,12 +140,14 @@ def log_info(path: Path, *, time_column: str | None = None, time_unit: TimeUnit 
         CSV only: the time column.
     time_unit : TimeUnit
         CSV only: the time column's unit.
+    recover : bool
+        MCAP only: describe the intact part of a damaged file; the ``recovery`` entry says what was lost.
     """
     fmt = detect_format(path)
     if fmt is LogFormat.MCAP:
         from .mcap_reader import mcap_info
 
-        return mcap_info(Path(path))
+        return mcap_info(Path(path), recover=recover)
     from .csv_reader import csv_info
 
     return csv_info(Path(path), time_column=time_column, time_unit=time_unit)
