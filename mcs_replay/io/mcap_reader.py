@@ -280,7 +280,7 @@ def _read_inner(cls: Any, data: bytes, start: int, end: int) -> Any:
     return cls.read(_strict_stream(data[start + 9 : end]))
 
 
-def _parse_chunk(body: bytes) -> Any:
+def _parse_chunk(body: bytes) -> tuple[Any, int]:
     from mcap.records import Chunk
 
     t0, t1, usize, crc, clen = _CHUNK_FIXED.unpack_from(body, 0)
@@ -295,7 +295,7 @@ def _parse_chunk(body: bytes) -> Any:
         raise struct.error(f"its data ({dlen} bytes) runs past the record's end "
                            f"({len(body) - pos} bytes left)")
     return Chunk(compression=comp, data=body[pos : pos + dlen], message_end_time=t1, message_start_time=t0,
-                 uncompressed_crc=crc, uncompressed_size=usize)
+                 uncompressed_crc=crc, uncompressed_size=usize), pos + dlen
 
 
 def _record_classes() -> dict[int, Any]:
@@ -431,6 +431,7 @@ def _records(f: Any, size: int, src: str, rec: Recovery | None) -> Iterator[tupl
     in_summary = False
     first = True
     unprotected: set[str] = set()  # records of the data section that no CRC of their own covers
+    padded: list[int] = []  # data-section records longer than their fields (padding could hide records)
     while True:
         head = read(9)
         if len(head) < 9:
@@ -464,13 +465,21 @@ def _records(f: Any, size: int, src: str, rec: Recovery | None) -> Iterator[tupl
             if record.data_section_crc not in (0, crc):
                 msg = (f"data section CRC mismatch (expected {record.data_section_crc:#010x}, computed "
                        f"{crc:#010x}) at the DataEnd record at byte {offset} (corrupt)")
-                if rec is not None and not unprotected:
-                    # every message was in a chunk whose own CRC matched: the damage is in a chunk's
-                    # header fields, a message index or the Header; nothing that was handed over
-                    rec.data_intact = True
-                elif rec is not None:
+                if rec is not None and not unprotected and not padded:
+                    # every message was in a chunk whose own CRC matched, and no record's length hides
+                    # others: the damage is in a chunk's time fields, a message index or the Header
+                    stated = _summary_message_count(f, size, offset)
+                    if stated is None or stated == rec.messages:
+                        rec.data_intact = True
+                    else:
+                        msg += (f"; the summary counts {stated} messages, {rec.messages} were read: "
+                                "--recover cannot tell which records are missing")
+                elif rec is not None and unprotected:
                     msg += ("; --recover cannot tell which record is damaged: the data section has "
                             f"{', '.join(sorted(unprotected))} outside CRC-checked chunks")
+                elif rec is not None:
+                    msg += ("; --recover cannot tell which record is damaged: the record at byte "
+                            f"{padded[0]} is longer than its fields (a corrupt length could hide records)")
                 raise _Damage(msg, offset, fatal=rec is not None and not rec.data_intact)
             in_summary = True
             crc = 0
@@ -496,12 +505,17 @@ def _records(f: Any, size: int, src: str, rec: Recovery | None) -> Iterator[tupl
             yield (MSG, ch, lt, buf, 0, len(buf))
             continue
         if op == 0x07:  # MessageIndex: nothing here uses them (writers rebuild them)
+            if rec is not None and not in_summary:
+                if length < 6 or 6 + struct.unpack_from("<I", body, 2)[0] != length:
+                    padded.append(offset)
             continue
         if op == 0x06:
             try:
-                chunk = _parse_chunk(body)
+                chunk, used = _parse_chunk(body)
             except corrupt as e:
                 raise _Damage(f"corrupt chunk header: {type(e).__name__}: {e}", offset, where=where) from None
+            if used != length and rec is not None and not in_summary:
+                padded.append(offset)
             del body
             try:
                 data = _decompress(chunk, offset, src)
@@ -542,9 +556,12 @@ def _records(f: Any, size: int, src: str, rec: Recovery | None) -> Iterator[tupl
         if op == 0x02:  # Footer: the summary CRC covers the summary and the footer's first fields
             crc = crc32(body[:16], crc32(head, crc))
         try:
-            record = _read_inner(cls, head + body, 0, 9 + length)
+            stream = _strict_stream(body)
+            record = cls.read(stream)
         except corrupt as e:
             raise _Damage(f"corrupt record: {type(e).__name__}: {e}", offset, where=where) from None
+        if stream.count != length and rec is not None and not in_summary:
+            padded.append(offset)
         if op == 0x09:
             at = 32 + len(record.name.encode()) + len(record.media_type.encode()) + len(record.data)
             (acrc,) = struct.unpack_from("<I", body, at)
