@@ -140,6 +140,10 @@ class Recovery:
         The message count the file's summary states, if the summary could be read and checked.
     data_intact : bool
         True if the damage is after the data section (summary, footer): no message was lost.
+    unchecked : int
+        Messages handed over that no CRC of their own protects (outside chunks, or in chunks
+        without a CRC). They are trusted only when the file is cut short (truncated), not when
+        it is corrupt further on.
     """
 
     error: InputError | None = None
@@ -150,6 +154,7 @@ class Recovery:
     first_log_time: int | None = None
     summary_messages: int | None = None
     data_intact: bool = False
+    unchecked: int = 0
 
     @property
     def damaged(self) -> bool:
@@ -179,6 +184,8 @@ class Recovery:
             lost = (f"{self.size - self.offset} bytes lost (byte {self.offset} to the end of the file), "
                     + ("the number of messages lost is unknown (no readable summary)" if n is None
                        else f"{n} of the summary's {self.summary_messages} messages lost"))
+        if self.unchecked:
+            last += f"; {self.unchecked} of them outside CRC-checked chunks"
         return f"recovered {self.messages} message(s), {last}; {lost}; the damage: {what}"
 
     def metadata(self) -> dict[str, str]:
@@ -342,6 +349,15 @@ def _summary_message_count(f: Any, size: int, below: int) -> int | None:
     return None
 
 
+def _ends_with_magic(f: Any, size: int) -> bool:
+    """True if the file ends with the MCAP magic (so it was not cut short)."""
+    try:
+        f.seek(max(0, size - 8))
+        return f.read(8) == _MAGIC and size >= 16
+    except OSError:  # pragma: no cover
+        return False
+
+
 def iter_mcap(path: Path, *, source: str | None = None, recover: Recovery | None = None) -> Iterator[tuple]:
     """Stream every record of an MCAP file, chunks opened, in file order.
 
@@ -401,6 +417,11 @@ def iter_mcap(path: Path, *, source: str | None = None, recover: Recovery | None
             yield from _records(f, size, src, rec)
         except _Damage as d:
             err = InputError(d.message, source=src, where=d.where)
+            if (rec is not None and rec.unchecked and not rec.data_intact and not d.fatal
+                    and _ends_with_magic(f, size)):
+                raise InputError(f"{d.message}; --recover cannot trust the {rec.unchecked} message(s) before "
+                                 "it that no CRC protects: the file is not cut short, so the damage may begin"
+                                 " earlier", source=src, where=d.where) from None
             if rec is None or rec.messages == 0 or d.fatal:
                 raise err from None
             rec.error, rec.offset = err, d.offset
@@ -498,6 +519,7 @@ def _records(f: Any, size: int, src: str, rec: Recovery | None) -> Iterator[tupl
             if rec is not None:
                 unprotected.add("Message")
                 rec.messages += 1
+                rec.unchecked += 1
                 if rec.last_log_time is None or lt > rec.last_log_time:
                     rec.last_log_time = lt
                 if rec.first_log_time is None or lt < rec.first_log_time:
@@ -522,9 +544,11 @@ def _records(f: Any, size: int, src: str, rec: Recovery | None) -> Iterator[tupl
             except InputError as e:
                 raise _Damage(e.message, offset, where=e.where) from None
             if rec is not None:
+                before = rec.messages
                 _frame_chunk(data, rec, where, offset)
                 if chunk.uncompressed_crc == 0:
                     unprotected.add("a chunk without CRC")
+                    rec.unchecked += rec.messages - before
             yield (RECORD, chunk, offset, in_summary)
             n = len(data)
             cpos = 0
