@@ -159,8 +159,14 @@ def make_grid(setpoints: Sequence[Signal], rate_hz: float, *, origin_ns: int | N
     return TickGrid(t_ns=t_ns, rate_hz=float(rate_hz), origin_ns=origin)
 
 
-def sample_hold(signal: Signal, t_ns: np.ndarray, *, gap_warn_s: float | None = 1.0) -> np.ndarray:
+def sample_hold(signal: Signal, t_ns: np.ndarray, *, gap_warn_s: float | None = 1.0,
+                origin_ns: int | None = None) -> np.ndarray:
     """Zero-order hold of ``signal`` at the ticks ``t_ns``: its latest sample at or before each.
+
+    Among samples with equal timestamps the last one wins. A gap between samples
+    longer than ``gap_warn_s`` inside the ticks' span is held (the value before
+    the gap is repeated) and a warning says how many gaps, how long and where
+    (the three longest).
 
     Parameters
     ----------
@@ -170,6 +176,8 @@ def sample_hold(signal: Signal, t_ns: np.ndarray, *, gap_warn_s: float | None = 
         Shape (n,), int64: the ticks, ns.
     gap_warn_s : float or None
         Warn when a value is held across a gap between samples longer than this, s.
+    origin_ns : int, optional
+        Where the warning's times count from, ns (the log's start); default the first tick.
 
     Returns
     -------
@@ -185,10 +193,13 @@ def sample_hold(signal: Signal, t_ns: np.ndarray, *, gap_warn_s: float | None = 
         inside = (signal.t_ns[1:] > t_ns[0]) & (signal.t_ns[:-1] < t_ns[-1])
         big = np.flatnonzero(inside & (d > gap_warn_s * NS_PER_S))
         if big.size:
-            i = int(big[np.argmax(d[big])])
+            o = int(t_ns[0]) if origin_ns is None else int(origin_ns)
+            top = big[np.argsort(-d[big], kind="stable")[:3]]
+            what = ", ".join(f"{d[i] / 1e9:.3g} s from t = {(int(signal.t_ns[i]) - o) / 1e9:.6g} s to "
+                             f"{(int(signal.t_ns[i + 1]) - o) / 1e9:.6g} s" for i in top.tolist())
+            more = f" (the {top.size} longest)" if big.size > top.size else ""
             warnings.warn(
-                f"{signal.name}: {big.size} gap(s) longer than {gap_warn_s:g} s held; the longest "
-                f"is {d[i] / 1e9:.3g} s after t = {(signal.t_ns[i] - t_ns[0]) / 1e9:.6g} s "
-                "from the first tick",
+                f"{signal.name}: held across {big.size} gap(s) between samples longer than {gap_warn_s:g} s"
+                f"{more}: {what}" + (" from the first tick" if origin_ns is None else ""),
                 McsReplayWarning, stacklevel=2)
     return out

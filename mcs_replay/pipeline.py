@@ -157,7 +157,7 @@ def run_pipeline(pairs: Sequence[SignalPair], specs: Sequence[FilterSpec], *,
             raise e.at(where=f"filter {s.text or s.name!r}") from None
     results = []
     for pair in pairs:
-        x = sample_hold(pair.setpoint, grid.t_ns)
+        x = sample_hold(pair.setpoint, grid.t_ns, origin_ns=grid.origin_ns)
         bad = np.flatnonzero(~np.isfinite(x))
         if bad.size:
             k = int(bad[0])
@@ -167,12 +167,43 @@ def run_pipeline(pairs: Sequence[SignalPair], specs: Sequence[FilterSpec], *,
         measured = None
         initial = InitialState(float(x[0]), "setpoint")
         if pair.measured is not None:
-            measured = sample_hold(pair.measured, grid.t_ns)
+            measured = sample_hold(pair.measured, grid.t_ns, origin_ns=grid.origin_ns)
             if math.isfinite(measured[0]):
                 initial = InitialState(float(measured[0]), "measured")
-        runs = tuple(
-            FilterRun(s, eff, s.filter(x, grid.h0, q0=initial.value, **s.params))
-            for s, eff in zip(specs, resolved, strict=True)
-        )
+        runs = tuple(FilterRun(s, eff, _run_filter(s, x, grid, initial.value, pair.name))
+                     for s, eff in zip(specs, resolved, strict=True))
         results.append(SignalResult(pair, x, measured, initial, runs))
     return PipelineResult(grid, rate, tuple(results))
+
+
+def _run_filter(spec: FilterSpec, x: np.ndarray, grid: TickGrid, q0: float, signal: str) -> FilterOutput:
+    """One generator over one held setpoint; an overflow of float64 is an error that says so.
+
+    The setpoint is finite; an output that is not means the filter's arithmetic left float64
+    (values near 1e308, or steps so large their derivatives are): refused, never written.
+    """
+    where = f"signal {signal}, filter {spec.label or spec.name}"
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):  # reported below, in one line
+        try:
+            out = spec.filter(x, grid.h0, q0=q0, **spec.params)
+        except McsReplayError as e:
+            raise e.at(where=where) from None
+        except (ArithmeticError, ValueError, RuntimeError) as e:
+            first = str(e).strip().splitlines()[0] if str(e).strip() else ""
+            raise InputError(f"the filter failed on this setpoint ({type(e).__name__}: {first}); its values "
+                             f"reach {float(np.max(np.abs(x))):.3g}", where=where) from None
+        except Exception as e:  # e.g. ruckig.RuckigError (an Exception of its own) on absurd targets
+            if type(e).__module__.split(".")[0] != "ruckig":
+                raise
+            first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+            raise InputError(f"Ruckig cannot plan this setpoint (its values reach "
+                             f"{float(np.max(np.abs(x))):.3g}): {first}", where=where) from None
+    for name, a in (("q", out.q), ("q̇", out.qd), ("q̈", out.qdd)):
+        bad = np.flatnonzero(~np.isfinite(a))
+        if bad.size:
+            k = int(bad[0])
+            t = (grid.t_ns[k] - grid.origin_ns) / 1e9
+            raise InputError(f"{name} overflows float64 at tick {k} (t = {t:.6g} s): the setpoint's values "
+                             f"reach {float(np.max(np.abs(x))):.3g}; rescale it (SELECTOR*SCALE) into a "
+                             "range the filter's derivatives fit in", where=where)
+    return out

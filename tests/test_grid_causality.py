@@ -69,7 +69,7 @@ def test_rate_inference_median_rounded():
 def test_gap_warning_says_where_and_how_long():
     s = sig("a", [0.0, 0.01, 0.02, 5.02, 5.03], [0, 1, 2, 3, 4])
     g = make_grid([s], 100.0)
-    with pytest.warns(McsReplayWarning, match=r"longest is 5 s after t = 0.02 s"):
+    with pytest.warns(McsReplayWarning, match=r"1 gap.* longer than 1 s: 5 s from t = 0.02 s to 5.02 s"):
         sample_hold(s, g.t_ns)
 
 
