@@ -306,8 +306,10 @@ def run_replay_job(job: ReplayJob, *, command_line: Sequence[str] = (),
                          start_s=job.start_s, end_s=job.end_s)
     except McsReplayError as e:
         raise e.at(source=str(job.log)) from None
-    setpoints = {a: sample_hold(p.setpoint, grid.t_ns) for a, p in named.items()}
-    measured = {a: sample_hold(p.measured, grid.t_ns) for a, p in named.items() if p.measured is not None}
+    o = grid.origin_ns
+    setpoints = {a: sample_hold(p.setpoint, grid.t_ns, origin_ns=o) for a, p in named.items()}
+    measured = {a: sample_hold(p.measured, grid.t_ns, origin_ns=o) for a, p in named.items()
+                if p.measured is not None}
     progress.info(f"{plant.name}: {len(runs)} runs, {len(grid)} ticks at {rate:g} Hz, mode {job.mode.value}")
     progress.stage("simulating")
     try:

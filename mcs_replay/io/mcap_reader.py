@@ -959,7 +959,7 @@ class _Collector:
             if cand.error is not None:
                 message, idx, lt, is_selector = cand.error
                 cls = SelectorError if is_selector else InputError
-                raise cls(f"{message} (selector {s.selector!r})", source=src,
+                raise cls(f"{message} (signal {s.name}, selector {s.selector!r})", source=src,
                           where=f"message {idx} on {cand.topic} at log_time {lt} ns "
                                 f"(t = {(lt - self.t_min) / 1e9:.6g} s)")
             t = np.frombuffer(cand.t, dtype=np.int64).copy()
