@@ -561,6 +561,8 @@ def _summary_ids(path: Path) -> tuple[int, int] | None:
                 return None
             f.seek(summary_start)
             blob = f.read(size - summary_start)
+        if _crc != 0 and zlib.crc32(blob[: len(blob) - 8 - 4]) != _crc:
+            return None  # a damaged summary is not believed
         schemas: set[int] = set()
         channels: set[int] = set()
         stats = None
