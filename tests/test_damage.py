@@ -36,6 +36,8 @@ from mcs_replay.io.mcap_reader import (
 )
 from mcs_replay.signals import parse_signal_spec
 
+from .conftest import CONFORMANCE, requires_shared
+
 T0 = 1_700_000_000_000_000_000
 MAGIC = b"\x89MCAP0\r\n"
 SPEC = [parse_signal_spec("roll=/joy.axes[0]")]
@@ -468,3 +470,14 @@ def test_cli_info_and_replay_recover(damaged, capsys, tmp_path: Path) -> None:
                         "--recover", "--table", str(tmp_path / "t.csv"))
     assert code == 0, err
     assert "damaged log (--recover)" in err
+
+
+@requires_shared()
+def test_no_conformance_file_looks_damaged() -> None:
+    """Every valid layout (padding, no CRCs, no summary, ...) reads the same with recover, and clean."""
+    files = sorted(CONFORMANCE.glob("*/*.mcap"))
+    assert len(files) > 400
+    for path in files:
+        rec = Recovery()
+        assert read_all(path, rec) == read_all(path, None), path
+        assert not rec.damaged, (path, rec.note())
