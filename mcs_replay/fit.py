@@ -469,6 +469,10 @@ class FitJob:
         CSV only.
     out : Path or None
         The parameter file (TOML) to write.
+    recover : bool
+        ``--recover``: process the intact part of a damaged MCAP.
+    skip_bad : bool
+        ``--skip-bad``: drop non-finite samples instead of stopping.
     """
 
     log: Path
@@ -484,6 +488,8 @@ class FitJob:
     time_column: str | None = None
     time_unit: TimeUnit = TimeUnit.S
     out: Path | None = None
+    recover: bool = False
+    skip_bad: bool = False
 
 
 def run_fit_job(job: FitJob, *, progress: Progress | None = None) -> FitResult:
@@ -527,7 +533,9 @@ def run_fit_job(job: FitJob, *, progress: Progress | None = None) -> FitResult:
             raise OutputError("the parameter file must end in .toml", source=str(job.out))
     progress.stage(f"reading {job.log}")
     log = read_signals(job.log, [job.measured, job.command], time_column=job.time_column,
-                       time_unit=job.time_unit)
+                       time_unit=job.time_unit, recover=job.recover, skip_bad=job.skip_bad)
+    for note in log.notes:
+        progress.info(note)
     measured, command = log.signals
     rate = float(job.rate_hz) if job.rate_hz is not None else plant.rate_hz
     try:

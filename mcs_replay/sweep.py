@@ -161,6 +161,10 @@ class SweepJob:
         How many of the best settings the recording overlays (besides the paper's default).
     overlay_logs : int
         On how many logs (the first ones) the recording overlays responses.
+    recover : bool
+        ``--recover``: process the intact part of a damaged MCAP.
+    skip_bad : bool
+        ``--skip-bad``: drop non-finite samples instead of stopping.
     """
 
     logs: list[Path]
@@ -185,6 +189,8 @@ class SweepJob:
     rrd: Path | None = None
     overlays: int = 3
     overlay_logs: int = 4
+    recover: bool = False
+    skip_bad: bool = False
 
 
 @dataclass(frozen=True, eq=False)
@@ -271,7 +277,8 @@ def _sample(job: SweepJob, log: Path, plant: Any) -> _Sampled:
     from .io.readers import read_signals
 
     specs = [*job.setpoints, *job.measured]
-    data = read_signals(log, specs, time_column=job.time_column, time_unit=job.time_unit)
+    data = read_signals(log, specs, time_column=job.time_column, time_unit=job.time_unit,
+                        recover=job.recover, skip_bad=job.skip_bad)
     n_sp = len(job.setpoints)
     pairs = pair_signals(data.signals[:n_sp], data.signals[n_sp:])
     if plant is not None:

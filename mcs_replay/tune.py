@@ -35,6 +35,7 @@ printed for the best setting replays to exactly the metric reported.
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -42,7 +43,7 @@ from typing import Any
 
 import numpy as np
 
-from .exceptions import InputError, McsReplayError, SpecError
+from .exceptions import InputError, McsReplayError, McsReplayWarning, SpecError
 from .grid import make_grid, sample_hold
 from .io import TimeUnit
 from .run import NullProgress, Progress, pair_signals
@@ -297,6 +298,10 @@ class TuneJob:
         CSV only.
     json_out : Path or None
         Where to write the result and its history as JSON.
+    recover : bool
+        ``--recover``: process the intact part of a damaged MCAP.
+    skip_bad : bool
+        ``--skip-bad``: drop non-finite samples instead of stopping.
     """
 
     logs: list[Path]
@@ -320,6 +325,8 @@ class TuneJob:
     time_column: str | None = None
     time_unit: TimeUnit = TimeUnit.S
     json_out: Path | None = None
+    recover: bool = False
+    skip_bad: bool = False
 
 
 @dataclass(frozen=True, eq=False)
@@ -420,7 +427,9 @@ def _read_log(path: Path, job: TuneJob, plant: Any, axes: tuple[str, ...], setpo
     from .io.readers import read_signals
 
     log = read_signals(path, [*job.setpoints, *job.measured], time_column=job.time_column,
-                       time_unit=job.time_unit)
+                       time_unit=job.time_unit, recover=job.recover, skip_bad=job.skip_bad)
+    for note in log.notes:
+        warnings.warn(f"{path}: {note}", McsReplayWarning, stacklevel=2)
     n_sp = len(job.setpoints)
     named = plant.name_setpoints(pair_signals(log.signals[:n_sp], log.signals[n_sp:]), setpoint_mode)
     try:

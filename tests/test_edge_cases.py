@@ -354,3 +354,23 @@ def test_pairing_after_skip_bad_keeps_names(tmp_path: Path) -> None:
     got = read_signals(log, [parse_signal_spec("sp"), parse_signal_spec("sp=m")], skip_bad=True)
     pairs = pair_signals(got.signals[:1], got.signals[1:])
     assert pairs[0].measured is not None and len(pairs[0].measured) == 2
+
+
+def test_sweep_and_fit_take_skip_bad_too(tmp_path: Path, capsys) -> None:
+    from .conftest import SAMPLES
+
+    lines = (SAMPLES / "helicopter_telemetry.csv").read_text().splitlines()
+    cells = lines[101].split(",")
+    cells[2] = "nan"  # the measured angle, row 102
+    lines[101] = ",".join(cells)
+    log = tmp_path / "heli.csv"
+    log.write_text("\n".join(lines) + "\n")
+    sweep = ("sweep", str(log), "-s", "setpoint", "-m", "angle", "-f", "mcs:ratio=0.05:0.2:2", "-j", "1")
+    code, _o, err = cli(capsys, *sweep)
+    one_error_line(code, err, "row 102", "column 'angle'")
+    code, _o, err = cli(capsys, *sweep, "--skip-bad")
+    assert code == 0, err
+    assert "angle: 1 row(s) with an empty or non-finite cell dropped (--skip-bad)" in err
+    code, _o, err = cli(capsys, "fit", str(log), "--plant", "helicopter", "-m", "angle", "-u", "u",
+                        "--end", "2")
+    one_error_line(code, err, "row 102")

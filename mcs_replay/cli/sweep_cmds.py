@@ -9,7 +9,17 @@ import typer
 
 from ..io import TimeUnit
 from .app import app
-from .common import MeasuredOpt, ProgressBar, SetpointOpt, TimeColumnOpt, TimeUnitOpt, console, fmt
+from .common import (
+    MeasuredOpt,
+    ProgressBar,
+    RecoverOpt,
+    SetpointOpt,
+    SkipBadOpt,
+    TimeColumnOpt,
+    TimeUnitOpt,
+    console,
+    fmt,
+)
 
 _TOP = 10
 
@@ -66,6 +76,8 @@ def sweep(
         "best settings and of the paper's default.")] = None,
     time_column: TimeColumnOpt = None,
     time_unit: TimeUnitOpt = TimeUnit.S,
+    recover: RecoverOpt = False,
+    skip_bad: SkipBadOpt = False,
     quiet: Annotated[bool, typer.Option(
         "--quiet", "-q", help="No progress on stderr (there is a progress bar when stderr is a terminal, "
         "plain lines otherwise).")] = False,
@@ -90,7 +102,8 @@ def sweep(
         measured=[parse_signal_spec(m) for m in measured or []], grids=list(grids), plant=plant,
         setpoint_mode=setpoint_mode, gains=gains, compare=mode, noise=parse_noise(noise, seed),
         plant_params=plant_params, rate_hz=rate, start_s=start, end_s=end, time_column=time_column,
-        time_unit=time_unit, metric=metric, jobs=jobs, table=table, summary=summary, rrd=rrd)
+        time_unit=time_unit, metric=metric, jobs=jobs, table=table, summary=summary, rrd=rrd,
+        recover=recover, skip_bad=skip_bad)
     bar = ProgressBar(quiet, unit="log × setting")
     try:
         report = run_sweep_job(job, bar)

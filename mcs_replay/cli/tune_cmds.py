@@ -9,7 +9,17 @@ import typer
 
 from ..io import TimeUnit
 from .app import app
-from .common import MeasuredOpt, SetpointOpt, Stages, TimeColumnOpt, TimeUnitOpt, console, fmt
+from .common import (
+    MeasuredOpt,
+    RecoverOpt,
+    SetpointOpt,
+    SkipBadOpt,
+    Stages,
+    TimeColumnOpt,
+    TimeUnitOpt,
+    console,
+    fmt,
+)
 
 
 @app.command()
@@ -58,6 +68,8 @@ def tune(
         "--json", help="Write the result and the history (best per iteration) as JSON.")] = None,
     time_column: TimeColumnOpt = None,
     time_unit: TimeUnitOpt = TimeUnit.S,
+    recover: RecoverOpt = False,
+    skip_bad: SkipBadOpt = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress on stderr.")] = False,
 ) -> None:
     """Tune gains and generator parameters with a particle swarm (pymoo PSO) to minimize a metric.
@@ -84,7 +96,7 @@ def tune(
         params=parse_param_names(params), run=run, bounds=parse_bounds(bounds), metric=metric, budget=budget,
         particles=particles, seed=seed, setpoint_mode=setpoint_mode, mode=mode,
         noise=parse_noise(noise, seed), plant_params=plant_params, rate_hz=rate, start_s=start, end_s=end,
-        time_column=time_column, time_unit=time_unit, json_out=json_out)
+        time_column=time_column, time_unit=time_unit, json_out=json_out, recover=recover, skip_bad=skip_bad)
     stages = Stages(quiet)
     try:
         report = run_tune_job(job, progress=stages)
@@ -143,6 +155,8 @@ def fit(
     end: Annotated[float | None, typer.Option("--end", metavar="S", help="Window end, s.")] = None,
     time_column: TimeColumnOpt = None,
     time_unit: TimeUnitOpt = TimeUnit.S,
+    recover: RecoverOpt = False,
+    skip_bad: SkipBadOpt = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress on stderr.")] = False,
 ) -> None:
     """Identify the plant's free parameters from a log of the command sent and the reading measured.
@@ -157,7 +171,7 @@ def fit(
                  plant=plant, params=parse_param_names(params) if params is not None else [],
                  plant_params=plant_params,
                  rate_hz=rate, start_s=start, end_s=end, segment_s=segment, time_column=time_column,
-                 time_unit=time_unit, out=out)
+                 time_unit=time_unit, out=out, recover=recover, skip_bad=skip_bad)
     stages = Stages(quiet)
     try:
         result = run_fit_job(job, progress=stages)
