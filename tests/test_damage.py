@@ -481,3 +481,32 @@ def test_no_conformance_file_looks_damaged() -> None:
         rec = Recovery()
         assert read_all(path, rec) == read_all(path, None), path
         assert not rec.damaged, (path, rec.note())
+
+
+def test_every_kind_of_damage_through_the_cli(capsys, tmp_path: Path) -> None:
+    """One flip of each kind and two cuts: exit 2 with one line naming a byte, or --recover recovers."""
+    path = make_log(tmp_path / "log.mcap", "zstd")
+    data = path.read_bytes()
+    records = layout(data)
+    cases = {f"flip {kind}": spots[len(spots) // 2] for kind, spots in flip_positions(data, records).items()}
+    bad = tmp_path / "bad.mcap"
+    for name, p in [*cases.items(), ("cut", len(data) // 2), ("cut in summary", len(data) - 30)]:
+        b = bytearray(data)
+        if name.startswith("cut"):
+            del b[p:]
+        else:
+            b[p] ^= 0xFF
+        bad.write_bytes(bytes(b))
+        for cmd in (["info", str(bad)], ["filter", str(bad), "-s", "/joy.axes[0]", "-f", "bd", "-o",
+                                         str(tmp_path / "o.csv")]):
+            code, _o, err = cli(capsys, *cmd)
+            lines = [ln for ln in err.splitlines() if ln.startswith("mcs-replay: error:")]
+            assert code == 2 and len(lines) == 1 and "Traceback" not in err, (name, err)
+            assert "byte" in lines[0] and str(bad) in lines[0], (name, lines[0])
+            code, _o, err = cli(capsys, *cmd, "--recover")
+            assert "Traceback" not in err, (name, err)
+            if code == 0:
+                assert "damaged log (--recover): recovered" in err, (name, err)
+            else:
+                lines = [ln for ln in err.splitlines() if ln.startswith("mcs-replay: error:")]
+                assert code == 2 and len(lines) == 1 and "byte" in lines[0], (name, err)
