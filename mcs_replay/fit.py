@@ -471,6 +471,10 @@ class FitJob:
         MCAP only: stamp samples with the log_time (default) or the messages' header stamps.
     out : Path or None
         The parameter file (TOML) to write.
+    recover : bool
+        ``--recover``: process the intact part of a damaged MCAP.
+    skip_bad : bool
+        ``--skip-bad``: drop non-finite samples instead of stopping.
     """
 
     log: Path
@@ -487,6 +491,8 @@ class FitJob:
     time_unit: TimeUnit = TimeUnit.S
     time_source: TimeSource = TimeSource.LOG
     out: Path | None = None
+    recover: bool = False
+    skip_bad: bool = False
 
 
 def run_fit_job(job: FitJob, *, progress: Progress | None = None) -> FitResult:
@@ -530,7 +536,10 @@ def run_fit_job(job: FitJob, *, progress: Progress | None = None) -> FitResult:
             raise OutputError("the parameter file must end in .toml", source=str(job.out))
     progress.stage(f"reading {job.log}")
     log = read_signals(job.log, [job.measured, job.command], time_column=job.time_column,
-                       time_unit=job.time_unit, time_source=job.time_source)
+                       time_unit=job.time_unit, time_source=job.time_source, recover=job.recover,
+                       skip_bad=job.skip_bad)
+    for note in log.notes:
+        progress.info(note)
     measured, command = log.signals
     rate = float(job.rate_hz) if job.rate_hz is not None else plant.rate_hz
     try:

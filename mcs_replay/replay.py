@@ -63,6 +63,10 @@ class ReplayJob:
         MCAP only: stamp samples with the log_time (default) or the messages' header stamps.
     out, rrd, table : Path or None
         The MCAP, Rerun and CSV outputs.
+    recover : bool
+        ``--recover``: process the intact part of a damaged MCAP.
+    skip_bad : bool
+        ``--skip-bad``: drop non-finite samples instead of stopping.
     """
 
     log: Path
@@ -83,6 +87,8 @@ class ReplayJob:
     out: Path | None = None
     rrd: Path | None = None
     table: Path | None = None
+    recover: bool = False
+    skip_bad: bool = False
 
 
 @dataclass(frozen=True, eq=False)
@@ -292,7 +298,9 @@ def run_replay_job(job: ReplayJob, *, command_line: Sequence[str] = (),
     progress.stage(f"reading {job.log}")
     specs = [*job.setpoints, *job.measured]
     log = read_signals(job.log, specs, time_column=job.time_column, time_unit=job.time_unit,
-                       time_source=job.time_source)
+                       time_source=job.time_source, recover=job.recover, skip_bad=job.skip_bad)
+    for note in log.notes:
+        progress.info(note)
     n_sp = len(job.setpoints)
     named = plant.name_setpoints(pair_signals(log.signals[:n_sp], log.signals[n_sp:]), setpoint_mode)
     rate = float(job.rate_hz) if job.rate_hz is not None else plant.rate_hz
@@ -301,8 +309,10 @@ def run_replay_job(job: ReplayJob, *, command_line: Sequence[str] = (),
                          start_s=job.start_s, end_s=job.end_s)
     except McsReplayError as e:
         raise e.at(source=str(job.log)) from None
-    setpoints = {a: sample_hold(p.setpoint, grid.t_ns) for a, p in named.items()}
-    measured = {a: sample_hold(p.measured, grid.t_ns) for a, p in named.items() if p.measured is not None}
+    o = grid.origin_ns
+    setpoints = {a: sample_hold(p.setpoint, grid.t_ns, origin_ns=o) for a, p in named.items()}
+    measured = {a: sample_hold(p.measured, grid.t_ns, origin_ns=o) for a, p in named.items()
+                if p.measured is not None}
     progress.info(f"{plant.name}: {len(runs)} runs, {len(grid)} ticks at {rate:g} Hz, mode {job.mode.value}")
     progress.stage("simulating")
     try:
@@ -378,7 +388,7 @@ def _write_mcap(job: ReplayJob, log: Any, plant: Any, runs: Sequence[Run], named
             command_line=list(command_line), version=__version__,
             extra_metadata={"input": str(job.log), "input_format": log.format.value, "command": "replay"},
             extra_channels=extra, extra_records=[("mcs_replay.metrics", metrics), *records],
-            source_channels=source)
+            source_channels=source, recover=job.recover)
 
 
 def _check_outputs(job: ReplayJob) -> None:

@@ -91,6 +91,10 @@ class FilterJob:
         ``-o``: ``.mcap`` or ``.csv``.
     rrd : Path or None
         ``--rrd``.
+    recover : bool
+        ``--recover``: process the intact part of a damaged MCAP.
+    skip_bad : bool
+        ``--skip-bad``: drop non-finite samples instead of stopping.
     """
 
     log: Path
@@ -105,6 +109,8 @@ class FilterJob:
     time_source: TimeSource = TimeSource.LOG
     out: Path | None = None
     rrd: Path | None = None
+    recover: bool = False
+    skip_bad: bool = False
 
 
 @dataclass(frozen=True)
@@ -202,7 +208,7 @@ def run_filter_job(job: FilterJob, *, command_line: Sequence[str] = (),
     say(f"reading {job.log}")
     specs = [*job.setpoints, *job.measured]
     log = read_signals(job.log, specs, time_column=job.time_column, time_unit=job.time_unit,
-                       time_source=job.time_source)
+                       time_source=job.time_source, recover=job.recover, skip_bad=job.skip_bad)
     n_sp = len(job.setpoints)
     pairs = pair_signals(log.signals[:n_sp], log.signals[n_sp:])
     say("filtering")
@@ -255,4 +261,4 @@ def _write_out(job: FilterJob, log: LogSignals, result: PipelineResult,
                 command_line=list(command_line), version=__version__,
                 extra_metadata={"input": str(job.log), "input_format": log.format.value,
                                 "time_source": job.time_source.value},
-                extra_records=records, source_channels=source)
+                extra_records=records, source_channels=source, recover=job.recover)

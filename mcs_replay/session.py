@@ -116,6 +116,8 @@ KEYS: dict[str, Key] = {k.name: k for k in (
     Key("summary", Kind.PATH, "sweep: a summary table to write"),
     Key("json", Kind.PATH, "tune: the history as JSON"),
     Key("quiet", Kind.BOOL, "no progress on stderr"),
+    Key("recover", Kind.BOOL, "MCAP: read the intact part of a damaged file"),
+    Key("skip-bad", Kind.BOOL, "drop non-finite samples instead of stopping"),
 )}
 """Every key a session file may hold, by name."""
 
@@ -148,6 +150,8 @@ class Session:
         Paths, resolved against the file's folder.
     quiet : bool or None
         No progress.
+    recover, skip_bad : bool or None
+        Read a damaged MCAP's intact part; drop non-finite samples.
     """
 
     path: Path
@@ -184,6 +188,8 @@ class Session:
     summary: Path | None = None
     json: Path | None = None
     quiet: bool | None = None
+    recover: bool | None = None
+    skip_bad: bool | None = None
 
     @property
     def has_gains(self) -> bool:

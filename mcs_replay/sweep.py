@@ -171,6 +171,10 @@ class SweepJob:
         How many of the best settings the recording overlays (besides the paper's default).
     overlay_logs : int
         On how many logs (the first ones) the recording overlays responses.
+    recover : bool
+        ``--recover``: process the intact part of a damaged MCAP.
+    skip_bad : bool
+        ``--skip-bad``: drop non-finite samples instead of stopping.
     """
 
     logs: list[Path]
@@ -197,6 +201,8 @@ class SweepJob:
     rrd: Path | None = None
     overlays: int = 3
     overlay_logs: int = 4
+    recover: bool = False
+    skip_bad: bool = False
 
 
 @dataclass(frozen=True, eq=False)
@@ -282,7 +288,8 @@ def _read(job: SweepJob, log: Path) -> Any:
     from .io.readers import read_signals
 
     return read_signals(log, [*job.setpoints, *job.measured], time_column=job.time_column,
-                        time_unit=job.time_unit, time_source=job.time_source)
+                        time_unit=job.time_unit, time_source=job.time_source, recover=job.recover,
+                        skip_bad=job.skip_bad)
 
 
 def _sample(job: SweepJob, log: Path, plant: Any, data: Any = None) -> _Sampled:

@@ -41,6 +41,7 @@ printed for the best setting replays to exactly the metric reported.
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -48,7 +49,7 @@ from typing import Any
 
 import numpy as np
 
-from .exceptions import InputError, McsReplayError, SpecError
+from .exceptions import InputError, McsReplayError, McsReplayWarning, SpecError
 from .grid import make_grid, sample_hold
 from .io import TimeSource, TimeUnit
 from .run import NullProgress, Progress, pair_signals
@@ -308,6 +309,10 @@ class TuneJob:
         Where to write the result and its history as JSON.
     cluster : str or None
         A Dask scheduler's address (``tcp://HOST:PORT``): split each population across its workers.
+    recover : bool
+        ``--recover``: process the intact part of a damaged MCAP.
+    skip_bad : bool
+        ``--skip-bad``: drop non-finite samples instead of stopping.
     """
 
     logs: list[Path]
@@ -333,6 +338,8 @@ class TuneJob:
     time_source: TimeSource = TimeSource.LOG
     json_out: Path | None = None
     cluster: str | None = None
+    recover: bool = False
+    skip_bad: bool = False
 
 
 @dataclass(frozen=True, eq=False)
@@ -433,7 +440,10 @@ def _read_log(path: Path, job: TuneJob, plant: Any, axes: tuple[str, ...], setpo
     from .io.readers import read_signals
 
     log = read_signals(path, [*job.setpoints, *job.measured], time_column=job.time_column,
-                       time_unit=job.time_unit, time_source=job.time_source)
+                       time_unit=job.time_unit, time_source=job.time_source, recover=job.recover,
+                       skip_bad=job.skip_bad)
+    for note in log.notes:
+        warnings.warn(f"{path}: {note}", McsReplayWarning, stacklevel=2)
     n_sp = len(job.setpoints)
     named = plant.name_setpoints(pair_signals(log.signals[:n_sp], log.signals[n_sp:]), setpoint_mode)
     try:

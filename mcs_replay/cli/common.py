@@ -9,8 +9,8 @@ import typer
 
 from ..io import TimeSource, TimeUnit
 
-__all__ = ["FilterOpt", "MeasuredOpt", "ProgressBar", "RateOpt", "SetpointOpt", "Stages", "TimeColumnOpt",
-           "TimeSourceOpt", "TimeUnitOpt",
+__all__ = ["FilterOpt", "MeasuredOpt", "ProgressBar", "RateOpt", "RecoverOpt", "SetpointOpt", "SkipBadOpt",
+           "Stages", "TimeColumnOpt", "TimeSourceOpt", "TimeUnitOpt",
            "console", "err", "fmt"]
 
 
@@ -175,3 +175,9 @@ TimeSourceOpt = Annotated[TimeSource, typer.Option(
     "header stamp (ROS 2 header.stamp, protobuf timestamp).")]
 
 
+RecoverOpt = Annotated[bool, typer.Option(
+    "--recover", help="MCAP: if the log is damaged (truncated, corrupt), process the intact part -- every "
+    "message before the damage -- and say what was lost, instead of stopping.")]
+SkipBadOpt = Annotated[bool, typer.Option(
+    "--skip-bad", help="Drop non-finite samples (NaN, inf, empty cells, JSON null) and count them, instead "
+    "of stopping at the first.")]

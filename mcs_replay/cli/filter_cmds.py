@@ -14,7 +14,9 @@ from .common import (
     FilterOpt,
     MeasuredOpt,
     RateOpt,
+    RecoverOpt,
     SetpointOpt,
+    SkipBadOpt,
     Stages,
     TimeColumnOpt,
     TimeSourceOpt,
@@ -61,17 +63,20 @@ def info(
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON document.")] = False,
     time_column: TimeColumnOpt = None,
     time_unit: TimeUnitOpt = TimeUnit.S,
+    recover: RecoverOpt = False,
 ) -> None:
     """List a log's channels or columns, counts, duration, rates and numeric selectors."""
     import json
 
     from ..io.readers import log_info
 
-    data = log_info(log, time_column=time_column, time_unit=time_unit)
+    data = log_info(log, time_column=time_column, time_unit=time_unit, recover=recover)
     if as_json:
         typer.echo(json.dumps(data, indent=2, default=str))
         return
     _print_info(data)
+    if data.get("recovery"):
+        typer.echo(f"mcs-replay: damaged log (--recover): {data['recovery']['note']}", err=True)
 
 
 def _print_info(data: dict) -> None:
@@ -152,6 +157,8 @@ def filter_(
     time_column: TimeColumnOpt = None,
     time_unit: TimeUnitOpt = TimeUnit.S,
     time_source: TimeSourceOpt = TimeSource.LOG,
+    recover: RecoverOpt = False,
+    skip_bad: SkipBadOpt = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress on stderr.")] = False,
 ) -> None:
     """Sample setpoints causally onto the control grid and run reference generators on them.
@@ -170,7 +177,8 @@ def filter_(
         log=log, setpoints=[parse_signal_spec(s) for s in setpoint],
         measured=[parse_signal_spec(m) for m in measured or []],
         filters=parse_filter_specs(filters), rate_hz=rate, start_s=start, end_s=end,
-        time_column=time_column, time_unit=time_unit, time_source=time_source, out=out, rrd=rrd)
+        time_column=time_column, time_unit=time_unit, time_source=time_source, out=out, rrd=rrd,
+        recover=recover, skip_bad=skip_bad)
     stages = Stages(quiet)
     try:
         report = run_filter_job(job, command_line=["mcs-replay", *State.argv], progress=stages)

@@ -12,7 +12,9 @@ from .app import app
 from .common import (
     MeasuredOpt,
     ProgressBar,
+    RecoverOpt,
     SetpointOpt,
+    SkipBadOpt,
     TimeColumnOpt,
     TimeSourceOpt,
     TimeUnitOpt,
@@ -81,6 +83,8 @@ def sweep(
     time_column: TimeColumnOpt = None,
     time_unit: TimeUnitOpt = TimeUnit.S,
     time_source: TimeSourceOpt = TimeSource.LOG,
+    recover: RecoverOpt = False,
+    skip_bad: SkipBadOpt = False,
     quiet: Annotated[bool, typer.Option(
         "--quiet", "-q", help="No progress on stderr (there is a progress bar when stderr is a terminal, "
         "plain lines otherwise).")] = False,
@@ -106,7 +110,7 @@ def sweep(
         setpoint_mode=setpoint_mode, gains=gains, compare=mode, noise=parse_noise(noise, seed),
         plant_params=plant_params, rate_hz=rate, start_s=start, end_s=end, time_column=time_column,
         time_unit=time_unit, time_source=time_source, metric=metric, jobs=jobs, cluster=cluster, table=table,
-        summary=summary, rrd=rrd)
+        summary=summary, rrd=rrd, recover=recover, skip_bad=skip_bad)
     bar = ProgressBar(quiet, unit="log × setting")
     try:
         report = run_sweep_job(job, bar)

@@ -9,7 +9,18 @@ import typer
 
 from ..io import TimeSource, TimeUnit
 from .app import app
-from .common import MeasuredOpt, SetpointOpt, Stages, TimeColumnOpt, TimeSourceOpt, TimeUnitOpt, console, fmt
+from .common import (
+    MeasuredOpt,
+    RecoverOpt,
+    SetpointOpt,
+    SkipBadOpt,
+    Stages,
+    TimeColumnOpt,
+    TimeSourceOpt,
+    TimeUnitOpt,
+    console,
+    fmt,
+)
 from .config import with_session
 
 
@@ -64,6 +75,8 @@ def tune(
     time_column: TimeColumnOpt = None,
     time_unit: TimeUnitOpt = TimeUnit.S,
     time_source: TimeSourceOpt = TimeSource.LOG,
+    recover: RecoverOpt = False,
+    skip_bad: SkipBadOpt = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress on stderr.")] = False,
 ) -> None:
     """Tune gains and generator parameters with a particle swarm (pymoo PSO) to minimize a metric.
@@ -91,7 +104,7 @@ def tune(
         particles=particles, seed=seed, setpoint_mode=setpoint_mode, mode=mode,
         noise=parse_noise(noise, seed), plant_params=plant_params, rate_hz=rate, start_s=start, end_s=end,
         time_column=time_column, time_unit=time_unit, time_source=time_source, json_out=json_out,
-        cluster=cluster)
+        cluster=cluster, recover=recover, skip_bad=skip_bad)
     stages = Stages(quiet)
     try:
         report = run_tune_job(job, progress=stages)
@@ -152,6 +165,8 @@ def fit(
     time_column: TimeColumnOpt = None,
     time_unit: TimeUnitOpt = TimeUnit.S,
     time_source: TimeSourceOpt = TimeSource.LOG,
+    recover: RecoverOpt = False,
+    skip_bad: SkipBadOpt = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress on stderr.")] = False,
 ) -> None:
     """Identify the plant's free parameters from a log of the command sent and the reading measured.
@@ -166,7 +181,7 @@ def fit(
                  plant=plant, params=parse_param_names(params) if params is not None else [],
                  plant_params=plant_params,
                  rate_hz=rate, start_s=start, end_s=end, segment_s=segment, time_column=time_column,
-                 time_unit=time_unit, time_source=time_source, out=out)
+                 time_unit=time_unit, time_source=time_source, out=out, recover=recover, skip_bad=skip_bad)
     stages = Stages(quiet)
     try:
         result = run_fit_job(job, progress=stages)

@@ -55,7 +55,7 @@ from .message_path import (
     type_name,
 )
 
-__all__ = ["MSG", "RECORD", "iter_mcap", "mcap_info", "read_mcap_signals"]
+__all__ = ["MSG", "RECORD", "Recovery", "iter_mcap", "mcap_info", "read_mcap_signals"]
 
 MSG = 0
 """Event kind of :func:`iter_mcap`: a message."""
@@ -73,6 +73,7 @@ _INT64_MAX = (1 << 63) - 1
 _INT64_MIN = -(1 << 63)
 _NO_TIME = 1 << 64  # above every uint64 log time
 _MISSING = object()
+_MAGIC = b"\x89MCAP0\r\n"
 _MAX_CHUNK = 4 << 30  # uncompressed bytes of one chunk (mcap's own default record size limit)
 _INFO_DECODE = 20
 _INFO_MAX_ARRAY = 16
@@ -109,12 +110,126 @@ def _corrupt_errors() -> tuple[type[BaseException], ...]:
     return tuple(errors)
 
 
+_OP_NAMES = {0x01: "Header", 0x02: "Footer", 0x03: "Schema", 0x04: "Channel", 0x05: "Message", 0x06: "Chunk",
+             0x07: "MessageIndex", 0x08: "ChunkIndex", 0x09: "Attachment", 0x0A: "AttachmentIndex",
+             0x0B: "Statistics", 0x0C: "Metadata", 0x0D: "MetadataIndex", 0x0E: "SummaryOffset",
+             0x0F: "DataEnd"}
+_CHUNK_FIXED = struct.Struct("<QQQII")  # start, end, uncompressed size, CRC, compression length
+_PIECE = 1 << 20  # decompressed bytes per step: a chunk is never allocated at the size it claims
+
+
+def _record_name(op: int) -> str:
+    return _OP_NAMES.get(op, f"unknown (opcode {op:#04x})")
+
+
+class _Damage(Exception):
+    """Raised inside :func:`iter_mcap`: the file is damaged at ``offset``; the message says how."""
+
+    def __init__(self, message: str, offset: int, *, where: str | None = None, fatal: bool = False):
+        super().__init__(message)
+        self.message = message
+        self.offset = offset
+        self.where = where
+        self.fatal = fatal  # even --recover cannot go on
+
+
+@dataclass
+class Recovery:
+    """What :func:`iter_mcap` found when it stopped at damage instead of raising (``--recover``).
+
+    Attributes
+    ----------
+    error : InputError or None
+        The error a normal read would have raised; None while the file reads cleanly.
+    offset : int
+        Byte offset of the first damaged record.
+    size : int
+        The file's size, bytes.
+    messages : int
+        Messages handed over (every one before the damage).
+    last_log_time : int or None
+        The largest log time handed over, ns.
+    first_log_time : int or None
+        The smallest log time handed over, ns.
+    summary_messages : int or None
+        The message count the file's summary states, if the summary could be read and checked.
+    data_intact : bool
+        True if the damage is after the data section (summary, footer): no message was lost.
+    unchecked : int
+        Messages handed over that no CRC of their own protects (outside chunks, or in chunks
+        without a CRC). They are trusted only when the file is cut short (truncated), not when
+        it is corrupt further on.
+    """
+
+    error: InputError | None = None
+    offset: int = 0
+    size: int = 0
+    messages: int = 0
+    last_log_time: int | None = None
+    first_log_time: int | None = None
+    summary_messages: int | None = None
+    data_intact: bool = False
+    unchecked: int = 0
+
+    @property
+    def damaged(self) -> bool:
+        """True if the read stopped at damage."""
+        return self.error is not None
+
+    @property
+    def messages_lost(self) -> int | None:
+        """Messages the file held past the damage: 0 if the data section was intact, None if unknown."""
+        if self.data_intact:
+            return 0
+        if self.summary_messages is None:
+            return None
+        return max(0, self.summary_messages - self.messages)
+
+    def note(self) -> str:
+        """One sentence for the user: where the damage is and what was lost."""
+        assert self.error is not None
+        what = self.error.message if self.error.where is None else f"{self.error.where}: {self.error.message}"
+        last = "no message" if self.last_log_time is None else f"the last at log_time {self.last_log_time} ns"
+        if self.first_log_time is not None and self.last_log_time is not None:
+            last += f" (t = {(self.last_log_time - self.first_log_time) / 1e9:.6g} s)"
+        if self.data_intact:
+            lost = "no message lost (the damage is after the data section)"
+        else:
+            n = self.messages_lost
+            lost = (f"{self.size - self.offset} bytes lost (byte {self.offset} to the end of the file), "
+                    + ("the number of messages lost is unknown (no readable summary)" if n is None
+                       else f"{n} of the summary's {self.summary_messages} messages lost"))
+        if self.unchecked:
+            last += f"; {self.unchecked} of them outside CRC-checked chunks"
+        return f"recovered {self.messages} message(s), {last}; {lost}; the damage: {what}"
+
+    def metadata(self) -> dict[str, str]:
+        """The recovery as string entries for an output's metadata record."""
+        n = self.messages_lost
+        return {
+            "recovered": "true",
+            "recovery_note": self.note(),
+            "recovery_damage_offset": str(self.offset),
+            "recovery_bytes_lost": "0" if self.data_intact else str(self.size - self.offset),
+            "recovery_messages_recovered": str(self.messages),
+            "recovery_messages_lost": "unknown" if n is None else str(n),
+            "recovery_last_log_time_ns": "" if self.last_log_time is None else str(self.last_log_time),
+        }
+
+
 def _decompress(chunk: Any, offset: int, source: str) -> bytes:
-    """Return a chunk's records, decompressed and checked against its CRC."""
-    where = f"chunk at byte {offset}"
+    """Return a chunk's records, decompressed and checked against its CRC.
+
+    The output grows a piece (1 MiB) at a time and decompression stops as soon
+    as it exceeds the size the chunk claims, so a chunk that lies about its size
+    (a decompression bomb, or a corrupt size field) costs at most its real size
+    plus a piece, never the claimed size.
+    """
+    where = f"Chunk record at byte {offset}"
     comp = chunk.compression
-    if comp and chunk.uncompressed_size > _MAX_CHUNK:
-        raise InputError(f"the chunk claims {chunk.uncompressed_size} bytes uncompressed, more than the "
+    claim = chunk.uncompressed_size
+    if claim > _MAX_CHUNK:
+        raise InputError(f"the chunk claims {claim} bytes uncompressed, more than the "
                          f"{_MAX_CHUNK >> 30} GiB this reader accepts (corrupt?)", source=source, where=where)
     try:
         if comp == "":
@@ -122,21 +237,39 @@ def _decompress(chunk: Any, offset: int, source: str) -> bytes:
         elif comp == "zstd":
             import zstandard
 
-            data = zstandard.ZstdDecompressor().decompress(chunk.data,
-                                                           max_output_size=chunk.uncompressed_size)
+            parts: list[bytes] = []
+            got = 0
+            for piece in zstandard.ZstdDecompressor().read_to_iter(chunk.data, read_size=_PIECE,
+                                                                    write_size=_PIECE):
+                parts.append(piece)
+                got += len(piece)
+                if got > claim:
+                    break
+            data = b"".join(parts)
+            del parts
         elif comp == "lz4":
             import lz4.frame
 
-            data = lz4.frame.decompress(chunk.data)
+            d = lz4.frame.LZ4FrameDecompressor()
+            parts = [d.decompress(chunk.data, max_length=_PIECE)]
+            got = len(parts[0])
+            while not d.needs_input and not d.eof and got <= claim:
+                parts.append(d.decompress(b"", max_length=_PIECE))
+                got += len(parts[-1])
+            if got <= claim and not d.eof:
+                raise ValueError("the LZ4 frame ends early")
+            data = b"".join(parts)
+            del parts
         else:
             raise InputError(f"unsupported chunk compression {comp!r}", source=source, where=where)
     except McsReplayError:
         raise
     except Exception as e:  # decompressors raise their own types (ZstdError, RuntimeError, ...)
         raise InputError(f"cannot decompress the {comp} chunk: {e}", source=source, where=where) from None
-    if len(data) != chunk.uncompressed_size:
-        raise InputError(f"the chunk decompresses to {len(data)} bytes, its header says "
-                         f"{chunk.uncompressed_size} (corrupt)", source=source, where=where)
+    if len(data) != claim:
+        got = f"more than {claim}" if len(data) > claim else str(len(data))
+        raise InputError(f"the chunk decompresses to {got} bytes, its header says {claim} (corrupt)",
+                         source=source, where=where)
     if chunk.uncompressed_crc != 0:
         crc = zlib.crc32(data)
         if crc != chunk.uncompressed_crc:
@@ -145,64 +278,109 @@ def _decompress(chunk: Any, offset: int, source: str) -> bytes:
     return data
 
 
+_STRICT: list[Any] = []  # the strict stream class, built on first use (mcap is imported lazily)
+
+
+def _strict_stream(data: bytes) -> Any:
+    """A ReadDataStream over one record's bytes that raises instead of returning a short read."""
+    if not _STRICT:
+        from mcap.data_stream import ReadDataStream
+        from mcap.exceptions import EndOfFile
+
+        class _Strict(ReadDataStream):
+            def read(self, length: int) -> bytes:
+                out = super().read(length)
+                if len(out) != length:
+                    raise EndOfFile(f"a field needs {length} bytes, the record has {len(out)} left")
+                return out
+
+        _STRICT.append(_Strict)
+    return _STRICT[0](BytesIO(data))
+
+
 def _read_inner(cls: Any, data: bytes, start: int, end: int) -> Any:
-    from mcap.data_stream import ReadDataStream
-
-    return cls.read(ReadDataStream(BytesIO(data[start + 9 : end])))
+    return cls.read(_strict_stream(data[start + 9 : end]))
 
 
-def _skimming_reader(f: Any, size: int) -> Any:
-    """A StreamReader that does not parse top-level MessageIndex records.
+def _parse_chunk(body: bytes) -> tuple[Any, int]:
+    from mcap.records import Chunk
 
-    Nothing here uses them (writers rebuild them), and parsing their entries one
-    ``read8`` at a time costs as much as reading the messages. Their bytes still
-    pass through the reader's stream, so the data section CRC is still checked.
+    t0, t1, usize, crc, clen = _CHUNK_FIXED.unpack_from(body, 0)
+    pos = _CHUNK_FIXED.size
+    if pos + clen + 8 > len(body):
+        raise struct.error(f"its compression name ({clen} bytes) runs past the record's end")
+    comp = body[pos : pos + clen].decode("utf-8")
+    pos += clen
+    (dlen,) = struct.unpack_from("<Q", body, pos)
+    pos += 8
+    if pos + dlen > len(body):
+        raise struct.error(f"its data ({dlen} bytes) runs past the record's end "
+                           f"({len(body) - pos} bytes left)")
+    return Chunk(compression=comp, data=body[pos : pos + dlen], message_end_time=t1, message_start_time=t0,
+                 uncompressed_crc=crc, uncompressed_size=usize), pos + dlen
+
+
+def _record_classes() -> dict[int, Any]:
+    from mcap import records as r
+
+    return {0x01: r.Header, 0x02: r.Footer, 0x03: r.Schema, 0x04: r.Channel, 0x08: r.ChunkIndex,
+            0x09: r.Attachment, 0x0A: r.AttachmentIndex, 0x0B: r.Statistics, 0x0C: r.Metadata,
+            0x0D: r.MetadataIndex, 0x0E: r.SummaryOffset, 0x0F: r.DataEnd}
+
+
+def _summary_message_count(f: Any, size: int, below: int) -> int | None:
+    """The message count the file's Statistics record states, if the footer and summary check out.
+
+    Only a summary that starts at or after ``below`` (past the damage) and whose
+    CRC matches (or is 0) is believed.
     """
-    from mcap.opcode import Opcode
-    from mcap.stream_reader import StreamReader
+    from mcap.records import Statistics
 
-    class _Skimming(StreamReader):
-        def _read_record(self, opcode: int, length: int) -> Any:
-            if opcode == Opcode.MESSAGE_INDEX and hasattr(self, "_stream"):
-                self._stream.read(length)
+    try:
+        if size < 8 + 9 + 20 + 8 + 8:
+            return None
+        f.seek(size - 8 - 29)
+        tail = f.read(37)
+        if tail[29:] != _MAGIC:
+            return None
+        op, length, s_start, _s_off, s_crc = struct.unpack_from("<BQQQI", tail, 0)
+        if op != 0x02 or length != 20 or not below <= s_start < size - 37:
+            return None
+        f.seek(s_start)
+        blob = f.read(size - 37 - s_start)
+        if s_crc != 0 and zlib.crc32(tail[:25], zlib.crc32(blob)) != s_crc:
+            return None
+        pos = 0
+        while pos + 9 <= len(blob):
+            op, length = _HDR.unpack_from(blob, pos)
+            end = pos + 9 + length
+            if end > len(blob):
                 return None
-            return super()._read_record(opcode, length)
-
-    return _Skimming(f, emit_chunks=True, validate_crcs=True, record_size_limit=max(size, 64))
-
-
-def _top_level_error(e: BaseException, *, start: int, first: bool, footer_seen: bool, size: int,
-                     at_eof: bool, source: str) -> InputError:
-    """Turn what StreamReader raised into an InputError naming the byte offset."""
-    from mcap.exceptions import EndOfFile, InvalidMagic, RecordLengthLimitExceeded
-    from mcap.stream_reader import CRCValidationError
-
-    if isinstance(e, RecordLengthLimitExceeded):
-        msg = (f"the record at byte {start} claims an impossible length ({e}); the file has {size} bytes "
-               "(corrupt or truncated)")
-    elif isinstance(e, CRCValidationError):
-        msg = (f"data section CRC mismatch (expected {e.expected:#010x}, computed {e.actual:#010x}) at the "
-               f"DataEnd record at byte {start} (corrupt)")
-    elif first and size < 8:
-        msg = ("the file is empty (0 bytes)" if size == 0
-               else f"the file has only {size} bytes: not an MCAP file")
-    elif isinstance(e, InvalidMagic):
-        msg = ("not an MCAP file (bad magic bytes at byte 0)" if first
-               else f"the file does not end with the MCAP magic (bad magic bytes at byte {start})")
-    elif isinstance(e, EndOfFile) or at_eof:
-        if footer_seen:
-            msg = f"the file ends at byte {size} before its closing magic (truncated)"
-        elif start >= size:
-            msg = f"the file ends at byte {size} without a Footer record (truncated)"
-        else:
-            msg = f"the file ends at byte {size} inside the record that starts at byte {start} (truncated)"
-    else:
-        msg = f"corrupt record at byte {start}: {type(e).__name__}: {e}"
-    return InputError(msg, source=source)
+            if op == 0x0B:
+                return int(_read_inner(Statistics, blob, pos, end).message_count)
+            pos = end
+    except (OSError, *_corrupt_errors()):
+        return None
+    return None
 
 
-def iter_mcap(path: Path, *, source: str | None = None) -> Iterator[tuple]:
+def _ends_with_magic(f: Any, size: int) -> bool:
+    """True if the file ends with the MCAP magic (so it was not cut short)."""
+    try:
+        f.seek(max(0, size - 8))
+        return f.read(8) == _MAGIC and size >= 16
+    except OSError:  # pragma: no cover
+        return False
+
+
+def iter_mcap(path: Path, *, source: str | None = None, recover: Recovery | None = None) -> Iterator[tuple]:
     """Stream every record of an MCAP file, chunks opened, in file order.
+
+    Every record is framed against the file's size before it is read (a length
+    past the end of the file is reported, never allocated); chunks are
+    decompressed a piece at a time and checked against their CRC; attachment,
+    data section and summary CRCs are checked when they are not 0; a record's
+    fields must fit in its length.
 
     Parameters
     ----------
@@ -210,6 +388,14 @@ def iter_mcap(path: Path, *, source: str | None = None) -> Iterator[tuple]:
         The MCAP file.
     source : str, optional
         How to name the file in errors (default ``str(path)``).
+    recover : Recovery, optional
+        Stop at the first damage instead of raising, and fill this in (where the
+        damage is, what was handed over, what the summary says was lost). Every
+        message yielded is from before the damage: a chunk's messages are yielded
+        only once the whole chunk is decompressed, CRC-checked and framed. Damage
+        before the first message, or a data-section CRC mismatch that cannot be
+        pinned on one record (the file has records outside chunks that no CRC of
+        their own protects), is raised all the same.
 
     Yields
     ------
@@ -229,76 +415,256 @@ def iter_mcap(path: Path, *, source: str | None = None) -> Iterator[tuple]:
     InputError
         If the file cannot be opened, is not MCAP, is truncated, or is corrupt
         (bad magic, impossible record length, CRC mismatch, undecodable chunk);
-        the message names the byte offset.
+        one line naming the byte offset and the record.
     """
-    from mcap.exceptions import EndOfFile, InvalidMagic, RecordLengthLimitExceeded
-    from mcap.records import Channel, Chunk, DataEnd, Footer, Message, Schema
-    from mcap.stream_reader import CRCValidationError
-
     path = Path(path)
     src = str(path) if source is None else source
-    corrupt = _corrupt_errors()
     try:
         f = path.open("rb")
         size = path.stat().st_size
     except OSError as e:
         raise InputError(f"cannot read: {e.strerror}", source=src) from None
+    with f:
+        rec = recover
+        if rec is not None:
+            rec.size = size
+        try:
+            yield from _records(f, size, src, rec)
+        except _Damage as d:
+            err = InputError(d.message, source=src, where=d.where)
+            if (rec is not None and rec.unchecked and not rec.data_intact and not d.fatal
+                    and _ends_with_magic(f, size)):
+                raise InputError(f"{d.message}; --recover cannot trust the {rec.unchecked} message(s) before "
+                                 "it that no CRC protects: the file is not cut short, so the damage may begin"
+                                 " earlier", source=src, where=d.where) from None
+            if rec is None or rec.messages == 0 or d.fatal:
+                raise err from None
+            rec.error, rec.offset = err, d.offset
+            if not rec.data_intact:
+                rec.summary_messages = _summary_message_count(f, size, d.offset)
+
+
+def _records(f: Any, size: int, src: str, rec: Recovery | None) -> Iterator[tuple]:
+    """The loop of :func:`iter_mcap`; damage is raised as :class:`_Damage`."""
+    from mcap.records import Channel, DataEnd, Schema
+
+    corrupt = _corrupt_errors()
+    classes = _record_classes()
     hdr_unpack = _HDR.unpack_from
     msg_unpack = _MSG_HEAD.unpack_from
-    pack_msg = _MSG_RECORD_HEAD.pack
-    with f:
-        records = iter(_skimming_reader(f, size).records)
-        start = 8  # the first record follows the magic
-        first = True
-        in_summary = False
-        footer_seen = False
-        while True:
+    crc32 = zlib.crc32
+    read = f.read
+    magic = read(8)
+    if magic != _MAGIC:
+        if size < 8:
+            msg = ("the file is empty (0 bytes)" if size == 0
+                   else f"the file has only {size} bytes: not an MCAP file")
+        else:
+            msg = "not an MCAP file (bad magic bytes at byte 0)"
+        raise _Damage(msg, 0)
+    crc = crc32(magic)  # of the data section, up to the DataEnd record; then of the summary
+    pos = 8
+    in_summary = False
+    first = True
+    unprotected: set[str] = set()  # records of the data section that no CRC of their own covers
+    padded: list[int] = []  # data-section records longer than their fields (padding could hide records)
+    while True:
+        head = read(9)
+        if len(head) < 9:
+            if not head:
+                raise _Damage(f"the file ends at byte {size} without a Footer record (truncated)", pos)
+            raise _Damage(f"the file ends at byte {size} inside the record that starts at byte {pos} "
+                          "(truncated)", pos)
+        op, length = hdr_unpack(head)
+        name = _record_name(op)
+        where = f"{name} record at byte {pos}"
+        if length > size - pos - 9:
+            if length > size:
+                raise _Damage(f"the record at byte {pos} claims an impossible length ({name}, {length} "
+                              f"bytes); the file has {size} bytes (corrupt or truncated)", pos)
+            raise _Damage(f"the file ends at byte {size} inside the record that starts at byte {pos} "
+                          f"({name}, {length} bytes: truncated, or its length is corrupt)", pos)
+        if first and op != 0x01:
+            raise _Damage(f"the first record is {name}, not a Header (corrupt)", pos, where=where)
+        first = False
+        body = read(length)
+        if len(body) != length:  # pragma: no cover - the file shrank while being read
+            raise _Damage(f"the file ends at byte {pos + 9 + len(body)} inside the record (truncated)", pos,
+                          where=where)
+        offset = pos
+        pos += 9 + length
+        if op == 0x0F and not in_summary:  # DataEnd: the data section's CRC covers every byte before it
             try:
-                record = next(records)
-            except StopIteration:
-                return
-            except (RecordLengthLimitExceeded, CRCValidationError, InvalidMagic, EndOfFile, *corrupt) as e:
-                raise _top_level_error(e, start=start, first=first, footer_seen=footer_seen, size=size,
-                                       at_eof=f.tell() >= size, source=src) from None
-            first = False
-            offset, start = start, f.tell()
-            if type(record) is Chunk:
-                yield (RECORD, record, offset, in_summary)
-                data = _decompress(record, offset, src)
-                n = len(data)
-                pos = 0
-                try:
-                    while pos < n:
-                        op, length = hdr_unpack(data, pos)
-                        end = pos + 9 + length
-                        if end > n:
-                            raise struct.error(f"record at {pos} runs past the chunk's end")
-                        if op == _OP_MESSAGE:
-                            if length < 22:
-                                raise struct.error(f"message record at {pos} is too short")
-                            ch, _seq, lt = msg_unpack(data, pos + 9)
-                            yield (MSG, ch, lt, data, pos, end)
-                        elif op == _OP_SCHEMA:
-                            yield (RECORD, _read_inner(Schema, data, pos, end), offset, in_summary)
-                        elif op == _OP_CHANNEL:
-                            yield (RECORD, _read_inner(Channel, data, pos, end), offset, in_summary)
-                        pos = end
-                except corrupt as e:
-                    raise InputError(f"corrupt record at byte {pos} of the chunk's uncompressed data: "
-                                     f"{type(e).__name__}: {e}", source=src,
-                                     where=f"chunk at byte {offset}") from None
-            elif type(record) is Message:
-                m = record
-                buf = pack_msg(_OP_MESSAGE, 22 + len(m.data), m.channel_id, m.sequence, m.log_time,
-                               m.publish_time) + m.data
-                yield (MSG, m.channel_id, m.log_time, buf, 0, len(buf))
-            else:
-                if type(record) is DataEnd:
-                    in_summary = True
-                elif type(record) is Footer:
-                    footer_seen = True
-                    in_summary = True
-                yield (RECORD, record, offset, in_summary)
+                record = _read_inner(DataEnd, head + body, 0, 9 + length)
+            except corrupt as e:
+                raise _Damage(f"corrupt record: {type(e).__name__}: {e}", offset, where=where) from None
+            if record.data_section_crc not in (0, crc):
+                msg = (f"data section CRC mismatch (expected {record.data_section_crc:#010x}, computed "
+                       f"{crc:#010x}) at the DataEnd record at byte {offset} (corrupt)")
+                if rec is not None and not unprotected and not padded:
+                    # every message was in a chunk whose own CRC matched, and no record's length hides
+                    # others: the damage is in a chunk's time fields, a message index or the Header
+                    stated = _summary_message_count(f, size, offset)
+                    if stated is None or stated == rec.messages:
+                        rec.data_intact = True
+                    else:
+                        msg += (f"; the summary counts {stated} messages, {rec.messages} were read: "
+                                "--recover cannot tell which records are missing")
+                elif rec is not None and unprotected:
+                    msg += ("; --recover cannot tell which record is damaged: the data section has "
+                            f"{', '.join(sorted(unprotected))} outside CRC-checked chunks")
+                elif rec is not None:
+                    msg += ("; --recover cannot tell which record is damaged: the record at byte "
+                            f"{padded[0]} is longer than its fields (a corrupt length could hide records)")
+                raise _Damage(msg, offset, fatal=rec is not None and not rec.data_intact)
+            in_summary = True
+            crc = 0
+            if rec is not None:
+                rec.data_intact = True  # from here on, damage costs no message
+            yield (RECORD, record, offset, True)
+            continue
+        if op != 0x02:
+            crc = crc32(body, crc32(head, crc))
+        if op == _OP_MESSAGE:
+            if length < 22:
+                raise _Damage(f"the message record is {length} bytes long, shorter than its fields (corrupt)",
+                              offset, where=where)
+            buf = head + body
+            ch, _seq, lt = msg_unpack(buf, 9)
+            if rec is not None:
+                unprotected.add("Message")
+                rec.messages += 1
+                rec.unchecked += 1
+                if rec.last_log_time is None or lt > rec.last_log_time:
+                    rec.last_log_time = lt
+                if rec.first_log_time is None or lt < rec.first_log_time:
+                    rec.first_log_time = lt
+            yield (MSG, ch, lt, buf, 0, len(buf))
+            continue
+        if op == 0x07:  # MessageIndex: nothing here uses them (writers rebuild them)
+            if rec is not None and not in_summary:
+                if length < 6 or 6 + struct.unpack_from("<I", body, 2)[0] != length:
+                    padded.append(offset)
+            continue
+        if op == 0x06:
+            try:
+                chunk, used = _parse_chunk(body)
+            except corrupt as e:
+                raise _Damage(f"corrupt chunk header: {type(e).__name__}: {e}", offset, where=where) from None
+            if used != length and rec is not None and not in_summary:
+                padded.append(offset)
+            del body
+            try:
+                data = _decompress(chunk, offset, src)
+            except InputError as e:
+                raise _Damage(e.message, offset, where=e.where) from None
+            if rec is not None:
+                before = rec.messages
+                _frame_chunk(data, rec, where, offset)
+                if chunk.uncompressed_crc == 0:
+                    unprotected.add("a chunk without CRC")
+                    rec.unchecked += rec.messages - before
+            yield (RECORD, chunk, offset, in_summary)
+            n = len(data)
+            cpos = 0
+            try:  # the chunk's records (inline: this loop runs once per message)
+                while cpos < n:
+                    cop, clen = hdr_unpack(data, cpos)
+                    end = cpos + 9 + clen
+                    if end > n:
+                        raise struct.error(f"record at {cpos} runs past the chunk's end")
+                    if cop == _OP_MESSAGE:
+                        if clen < 22:
+                            raise struct.error(f"message record at {cpos} is too short")
+                        ch, _seq, lt = msg_unpack(data, cpos + 9)
+                        yield (MSG, ch, lt, data, cpos, end)
+                    elif cop == _OP_SCHEMA:
+                        yield (RECORD, _read_inner(Schema, data, cpos, end), offset, in_summary)
+                    elif cop == _OP_CHANNEL:
+                        yield (RECORD, _read_inner(Channel, data, cpos, end), offset, in_summary)
+                    cpos = end
+            except corrupt as e:
+                raise _Damage(f"corrupt record at byte {cpos} of the chunk's uncompressed data: "
+                              f"{type(e).__name__}: {e}", offset, where=where) from None
+            continue
+        cls = classes.get(op)
+        if cls is None:  # unknown opcode: skipped, as the specification says
+            if rec is not None and not in_summary:
+                unprotected.add(f"an {name} record")
+            continue
+        if op == 0x02:  # Footer: the summary CRC covers the summary and the footer's first fields
+            crc = crc32(body[:16], crc32(head, crc))
+        try:
+            stream = _strict_stream(body)
+            record = cls.read(stream)
+        except corrupt as e:
+            raise _Damage(f"corrupt record: {type(e).__name__}: {e}", offset, where=where) from None
+        if stream.count != length and rec is not None and not in_summary:
+            padded.append(offset)
+        if op == 0x09:
+            at = 32 + len(record.name.encode()) + len(record.media_type.encode()) + len(record.data)
+            (acrc,) = struct.unpack_from("<I", body, at)
+            if acrc != 0 and crc32(body[:at]) != acrc:
+                raise _Damage(f"CRC mismatch of the attachment {record.name!r} (corrupt)", offset,
+                              where=where)
+            if acrc == 0 and rec is not None and not in_summary:
+                unprotected.add("an Attachment without CRC")
+        elif rec is not None and not in_summary and op in (0x03, 0x04, 0x0C):
+            unprotected.add(name)
+        if op == 0x02:
+            if record.summary_crc != 0 and record.summary_crc != crc:
+                raise _Damage(f"summary CRC mismatch (expected {record.summary_crc:#010x}, computed "
+                              f"{crc:#010x}) at the Footer record at byte {offset} (corrupt)", offset)
+            yield (RECORD, record, offset, True)
+            tail = read(8)
+            if len(tail) < 8:
+                raise _Damage(f"the file ends at byte {size} before its closing magic (truncated)", pos)
+            if tail != _MAGIC:
+                raise _Damage(f"the file does not end with the MCAP magic (bad magic bytes at byte {pos})",
+                              pos)
+            return
+        yield (RECORD, record, offset, in_summary)
+
+
+def _frame_chunk(data: bytes, rec: Recovery, where: str, offset: int) -> None:
+    """Check every record of a decompressed chunk fits and parses; count its messages into ``rec``.
+
+    For ``--recover``: a chunk's messages are handed over only when the whole chunk is sound.
+    """
+    from mcap.records import Channel, Schema
+
+    hdr_unpack = _HDR.unpack_from
+    msg_unpack = _MSG_HEAD.unpack_from
+    n = len(data)
+    pos = 0
+    count = 0
+    lo = hi = None
+    try:
+        while pos < n:
+            op, length = hdr_unpack(data, pos)
+            end = pos + 9 + length
+            if end > n:
+                raise struct.error(f"record at {pos} runs past the chunk's end")
+            if op == _OP_MESSAGE:
+                if length < 22:
+                    raise struct.error(f"message record at {pos} is too short")
+                lt = msg_unpack(data, pos + 9)[2]
+                count += 1
+                lo = lt if lo is None or lt < lo else lo
+                hi = lt if hi is None or lt > hi else hi
+            elif op == _OP_SCHEMA:
+                _read_inner(Schema, data, pos, end)
+            elif op == _OP_CHANNEL:
+                _read_inner(Channel, data, pos, end)
+            pos = end
+    except _corrupt_errors() as e:
+        raise _Damage(f"corrupt record at byte {pos} of the chunk's uncompressed data: "
+                      f"{type(e).__name__}: {e}", offset, where=where) from None
+    rec.messages += count
+    if hi is not None and (rec.last_log_time is None or hi > rec.last_log_time):
+        rec.last_log_time = hi
+    if lo is not None and (rec.first_log_time is None or lo < rec.first_log_time):
+        rec.first_log_time = lo
 
 
 # ---------------------------------------------------------------------------------------------
@@ -367,6 +733,8 @@ class _Candidate:
     unsorted: int = 0
     quaternion: bool = False  # roll()/pitch()/yaw(): the field is a quaternion, four numbers a message
     getter: Any = None  # the fast walk of typed (ROS 2, protobuf) messages
+    skipped: int = 0  # non-finite values dropped (skip_bad)
+    first_skipped: tuple[int, int, str] | None = None  # (index on topic, log_time, what)
 
 
 @dataclass(eq=False)
@@ -404,7 +772,8 @@ def _typed_getter(accessors: tuple[Accessor, ...]) -> Any:
 
 
 def read_mcap_signals(path: Path, specs: Sequence[SignalSpec], *,
-                      time_source: TimeSource = TimeSource.LOG) -> LogSignals:
+                      time_source: TimeSource = TimeSource.LOG, recover: bool = False,
+                      skip_bad: bool = False) -> LogSignals:
     """Read the signals named by ``specs`` from an MCAP file, in one streaming pass.
 
     Only messages on the channels a selector names are decoded: JSON (``json``
@@ -429,6 +798,12 @@ def read_mcap_signals(path: Path, specs: Sequence[SignalSpec], *,
         ``LOG``: each sample at its message's MCAP log_time. ``HEADER``: at the
         message's own stamp (``header.stamp`` of ROS 2, ``timestamp`` of protobuf
         Foxglove messages; see :func:`mcs_replay.io.decode.header_stamp_ns`).
+    recover : bool
+        Read the intact part of a damaged file (see :func:`iter_mcap`) instead of
+        raising; a note says where the damage is and what was lost.
+    skip_bad : bool
+        Drop non-finite values (``NaN``/``Infinity`` tokens, ``null``, integers beyond
+        float64) instead of raising; a note counts them per signal.
 
     Returns
     -------
@@ -456,11 +831,12 @@ def read_mcap_signals(path: Path, specs: Sequence[SignalSpec], *,
     """
     path = Path(path)
     src = str(path)
-    col = _Collector(list(specs), src, TimeSource(time_source))
+    col = _Collector(list(specs), src, TimeSource(time_source), skip_bad=skip_bad)
     watch = col.watch  # filled in place as channels appear
     n_msgs, t_min, t_max = 0, _NO_TIME, -1
+    rec = Recovery() if recover else None
     with paused_gc():
-        for ev in iter_mcap(path, source=src):
+        for ev in iter_mcap(path, source=src, recover=rec):
             if ev[0] == MSG:
                 lt = ev[2]
                 n_msgs += 1
@@ -476,16 +852,21 @@ def read_mcap_signals(path: Path, specs: Sequence[SignalSpec], *,
             else:
                 col.record(ev[1])
     col.n_msgs, col.t_min, col.t_max = n_msgs, t_min, t_max
-    return col.result(path)
+    out = col.result(path)
+    if rec is not None and rec.damaged:
+        out.notes.append(f"damaged log (--recover): {rec.note()}")
+    return out
 
 
 class _Collector:
     """The state of one :func:`read_mcap_signals` pass."""
 
-    def __init__(self, specs: list[SignalSpec], src: str, time_source: TimeSource = TimeSource.LOG):
+    def __init__(self, specs: list[SignalSpec], src: str, time_source: TimeSource = TimeSource.LOG, *,
+                 skip_bad: bool = False):
         self.specs = specs
         self.src = src
         self.header_time = time_source is TimeSource.HEADER
+        self.skip_bad = skip_bad
         # a quoted topic is fixed by the selector; a raw one is resolved against the channels seen
         self.quoted = [parse_message_path(s.selector) if s.selector.strip().startswith('"') else None
                        for s in specs]
@@ -703,6 +1084,10 @@ class _Collector:
                     tv.append(t)
                     cand.v.append(x)
                     continue
+                if self.skip_bad and (value is None or is_json_constant(value)
+                                      or isinstance(value, float | np.floating)):
+                    self._skip(cand, idx, lt, _describe(value))
+                    continue
             where = format_message_path(topic, cand.accessors, self.topics)  # type: ignore[arg-type]
             text = f"the value at {where} is {_describe(value)}, not a finite number"
             structural = _is_structure(value) or (typed and not isinstance(value, int | float))
@@ -730,6 +1115,9 @@ class _Collector:
             cand.error = (f"{where} is not a quaternion: {one_line(e.message)}{hint}", idx, lt, True)
             return
         n2 = w * w + x * x + y * y + z * z
+        if self.skip_bad and not math.isfinite(n2):
+            self._skip(cand, idx, lt, f"the quaternion ({w:g}, {x:g}, {y:g}, {z:g})")
+            return
         if not (math.isfinite(n2) and n2 > 1e-18):
             cand.error = (f"the quaternion at {where} (w, x, y, z = {w:g}, {x:g}, {y:g}, {z:g}) has norm "
                           f"{math.sqrt(n2) if math.isfinite(n2) else n2:g}: not a rotation", idx, lt, False)
@@ -739,6 +1127,13 @@ class _Collector:
             cand.unsorted += 1
         tv.append(t)
         cand.v.extend((w, x, y, z))
+
+    @staticmethod
+    def _skip(cand: _Candidate, idx: int, lt: int, what: str) -> None:
+        """Count a non-finite value dropped by ``--skip-bad``."""
+        cand.skipped += 1
+        if cand.first_skipped is None:
+            cand.first_skipped = (idx, lt, what)
 
     def result(self, path: Path) -> LogSignals:
         src = self.src
@@ -767,13 +1162,21 @@ class _Collector:
             if cand.error is not None:
                 message, idx, lt, is_selector = cand.error
                 cls = SelectorError if is_selector else InputError
-                raise cls(f"{message} (selector {s.selector!r})", source=src,
+                raise cls(f"{message} (signal {s.name}, selector {s.selector!r})", source=src,
                           where=f"message {idx} on {cand.topic} at log_time {lt} ns "
                                 f"(t = {(lt - self.t_min) / 1e9:.6g} s)")
             t = np.frombuffer(cand.t, dtype=np.int64).copy()
             v = np.frombuffer(cand.v, dtype=np.float64)
             if cand.quaternion:
                 v = v.reshape(-1, 4)
+            if cand.skipped:
+                idx, lt, what = cand.first_skipped  # type: ignore[misc]
+                if t.size == 0:
+                    raise InputError(f"every value on {cand.topic} is non-finite (--skip-bad dropped "
+                                     f"{cand.skipped}); the first: {what}", source=src, where=where)
+                notes.append(f"{s.name}: {cand.skipped} non-finite sample(s) dropped (--skip-bad); the "
+                             f"first: message {idx} on {cand.topic} at t = {(lt - self.t_min) / 1e9:.6g} s "
+                             f"is {what}")
             if t.size == 0:
                 raise InputError(f"no message on {cand.topic}", source=src, where=where)
             if cand.unsorted:
@@ -844,7 +1247,7 @@ def _fields(topic: str, samples: list[bytes], topics: list[str],
             [format_message_path(topic, p, topics) for p in quats], notes)
 
 
-def mcap_info(path: Path) -> dict:
+def mcap_info(path: Path, *, recover: bool = False) -> dict:
     """Describe an MCAP file: header, span, channels with counts and rates, selectable fields.
 
     One streaming pass; works on any valid MCAP (chunked or not, with or without
@@ -860,11 +1263,15 @@ def mcap_info(path: Path) -> dict:
     ----------
     path : Path
         The MCAP file.
+    recover : bool
+        Describe the intact part of a damaged file (see :func:`iter_mcap`) instead of raising.
 
     Returns
     -------
     dict
-        JSON-serializable: ``path``, ``format`` (``"mcap"``), ``file_size``, ``profile``,
+        JSON-serializable: ``path``, ``format`` (``"mcap"``), ``file_size``, ``recovery`` (None, or
+        what ``--recover`` found: ``note``, ``damage_offset``, ``bytes_lost``, ``messages_lost``),
+        ``profile``,
         ``library``, ``message_count``, ``start_ns``, ``end_ns`` (None without messages),
         ``duration_s``, ``chunk_count``, ``compression`` (list), ``channels`` (list of dicts:
         ``id``, ``topic``, ``message_encoding``, ``schema_id``, ``schema_name``, ``schema_encoding``,
@@ -889,8 +1296,9 @@ def mcap_info(path: Path) -> dict:
     metadata: list[dict] = []
     n_chunks = 0
     compressions: set[str] = set()
+    recovery = Recovery() if recover else None
     with paused_gc():
-        for ev in iter_mcap(path, source=src):
+        for ev in iter_mcap(path, source=src, recover=recovery):
             if ev[0] == MSG:
                 _, ch_id, lt, buf, a, b = ev
                 st = stats.get(ch_id)
@@ -977,4 +1385,8 @@ def mcap_info(path: Path) -> dict:
         "channels": out_channels,
         "attachments": attachments,
         "metadata": metadata,
+        "recovery": None if recovery is None or not recovery.damaged else {
+            "note": recovery.note(), "damage_offset": recovery.offset,
+            "bytes_lost": 0 if recovery.data_intact else recovery.size - recovery.offset,
+            "messages_lost": recovery.messages_lost},
     }

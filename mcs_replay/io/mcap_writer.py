@@ -604,6 +604,8 @@ def _summary_ids(path: Path) -> tuple[int, int] | None:
                 return None
             f.seek(summary_start)
             blob = f.read(size - summary_start)
+        if _crc != 0 and zlib.crc32(blob[: len(blob) - 8 - 4]) != _crc:
+            return None  # a damaged summary is not believed
         schemas: set[int] = set()
         channels: set[int] = set()
         stats = None
@@ -627,8 +629,8 @@ def _summary_ids(path: Path) -> tuple[int, int] | None:
     return max(schemas, default=0), max(channels, default=0)
 
 
-def _input_ids(path: Path, src: str | None, *, use_summary: bool = True) -> _InputIds:
-    from .mcap_reader import MSG, iter_mcap
+def _input_ids(path: Path, src: str | None, *, use_summary: bool = True, recover: bool = False) -> _InputIds:
+    from .mcap_reader import MSG, Recovery, iter_mcap
 
     profile, library = _first_header(path, src)
     if use_summary:
@@ -636,7 +638,7 @@ def _input_ids(path: Path, src: str | None, *, use_summary: bool = True) -> _Inp
         if ids is not None:
             return _InputIds(profile, library, ids[0], ids[1], True)
     max_schema = max_channel = 0
-    for ev in iter_mcap(path, source=src):
+    for ev in iter_mcap(path, source=src, recover=Recovery() if recover else None):
         if ev[0] == MSG:
             if ev[1] > max_channel:
                 max_channel = ev[1]
@@ -664,7 +666,7 @@ def write_augmented_mcap(out_path: Path, result: PipelineResult, *, input_path: 
                          compression: str = "zstd", chunk_size: int = 1 << 20,
                          extra_channels: Sequence[ExtraChannel] = (),
                          extra_records: Sequence[tuple[str, Mapping[str, str]]] = (),
-                         source_channels: Sequence[SourceChannel] = ()) -> int:
+                         source_channels: Sequence[SourceChannel] = (), recover: bool = False) -> int:
     """Write ``out_path``: the input MCAP's records unchanged plus the pipeline's results as new channels.
 
     The input is streamed once (twice if its summary does not list every schema
@@ -712,6 +714,11 @@ def write_augmented_mcap(out_path: Path, result: PipelineResult, *, input_path: 
     source_channels : sequence of SourceChannel
         Without ``input_path``: the input's own channels (e.g. a ULog's topics), written first
         (schema and channel ids from 1) with their messages merged by log time with the ticks.
+    recover : bool
+        If the input is damaged, copy its intact records (every one before the
+        damage; see :func:`~mcs_replay.io.mcap_reader.iter_mcap`) and add a metadata
+        record ``mcs_replay.recovery`` saying where the damage is and what was
+        lost; the output is a valid MCAP. Without it a damaged input is an error.
 
     Returns
     -------
@@ -732,15 +739,15 @@ def write_augmented_mcap(out_path: Path, result: PipelineResult, *, input_path: 
     if input_path is not None and source_channels:
         raise ValueError("source_channels are for a non-MCAP input: give input_path=None")
     with paused_gc():
-        ids = None if input_path is None else _input_ids(Path(input_path), src)
+        ids = None if input_path is None else _input_ids(Path(input_path), src, recover=recover)
         try:
             return _write(out_path, result, input_path, src, ids, command_line, version, extra_metadata,
-                          compression, chunk_size, extra_channels, extra_records, source_channels)
+                          compression, chunk_size, extra_channels, extra_records, source_channels, recover)
         except _SummaryWrong:
             assert input_path is not None
-            ids = _input_ids(Path(input_path), src, use_summary=False)
+            ids = _input_ids(Path(input_path), src, use_summary=False, recover=recover)
             return _write(out_path, result, input_path, src, ids, command_line, version, extra_metadata,
-                          compression, chunk_size, extra_channels, extra_records)
+                          compression, chunk_size, extra_channels, extra_records, source_channels, recover)
 
 
 def _write(out_path: Path, result: PipelineResult, input_path: Path | None, src: str | None,
@@ -748,10 +755,10 @@ def _write(out_path: Path, result: PipelineResult, input_path: Path | None, src:
            extra_metadata: Mapping[str, str] | None, compression: str, chunk_size: int,
            extra_channels: Sequence[ExtraChannel] = (),
            extra_records: Sequence[tuple[str, Mapping[str, str]]] = (),
-           source_channels: Sequence[SourceChannel] = ()) -> int:
+           source_channels: Sequence[SourceChannel] = (), recover: bool = False) -> int:
     from mcap.records import Attachment, Channel, Metadata, Schema
 
-    from .mcap_reader import MSG, iter_mcap
+    from .mcap_reader import MSG, Recovery, iter_mcap
 
     src_schemas: dict[tuple[str, bytes], int] = {}
     for sc in source_channels:
@@ -821,7 +828,8 @@ def _write(out_path: Path, result: PipelineResult, input_path: Path | None, src:
             if input_path is not None:
                 summary_schemas: dict[int, Any] = {}
                 summary_channels: dict[int, Any] = {}
-                for ev in iter_mcap(Path(input_path), source=src):
+                recovery = Recovery() if recover else None
+                for ev in iter_mcap(Path(input_path), source=src, recover=recovery):
                     if ev[0] == MSG:
                         _, ch, lt, buf, a, b = ev
                         if lt > ticks.next_t:  # ticks before this message go first
@@ -855,6 +863,8 @@ def _write(out_path: Path, result: PipelineResult, input_path: Path | None, src:
                     out.schemas.setdefault(k, s)
                 for k, c in summary_channels.items():
                     out.channels.setdefault(k, c)
+                if recovery is not None and recovery.damaged:
+                    out.add_metadata(Metadata(name="mcs_replay.recovery", metadata=recovery.metadata()))
             for lt, cid, rec in _source_records(src_channels):
                 if lt > ticks.next_t:
                     ticks.before(lt)

@@ -312,7 +312,7 @@ def _columns(dataset: Any, sel: UlogSelector, transform: Transform | None, src: 
 # read_ulog_signals
 
 
-def read_ulog_signals(path: Path, specs: Sequence[SignalSpec]) -> LogSignals:
+def read_ulog_signals(path: Path, specs: Sequence[SignalSpec], *, skip_bad: bool = False) -> LogSignals:
     """Read the signals named by ``specs`` from a ULog file.
 
     Parameters
@@ -322,6 +322,9 @@ def read_ulog_signals(path: Path, specs: Sequence[SignalSpec]) -> LogSignals:
     specs : sequence of SignalSpec
         One per signal; selectors ``TOPIC[:INSTANCE].FIELD`` (see the module's docstring);
         ``roll(TOPIC.Q)``/``pitch``/``yaw`` read ``Q[0..3]`` as w, x, y, z.
+    skip_bad : bool
+        Drop messages whose selected value is not finite (PX4 writes NaN for what is not in use)
+        instead of raising; a note counts them.
 
     Returns
     -------
@@ -385,10 +388,21 @@ def read_ulog_signals(path: Path, specs: Sequence[SignalSpec]) -> LogSignals:
             raise InputError(f"no message on {sel.label} with a timestamp", source=src,
                              where=f"selector {sel.text!r}")
         bad = ~np.isfinite(raw)
-        if bad.any():
+        if bad.any() and skip_bad:
+            rows = bad.any(axis=1)
+            k = int(np.flatnonzero(rows)[0])
+            t0 = (int(t_ns[k]) - start_us * 1000) / 1e9
+            notes.append(f"{s.name}: {int(rows.sum())} of {rows.size} message(s) on {sel.label} dropped "
+                         f"(--skip-bad): not finite, the first at t = {t0:.6g} s")
+            t_ns, raw, index = t_ns[~rows], raw[~rows], index[~rows]
+            if t_ns.size == 0:
+                raise InputError("every sample was dropped as not finite (--skip-bad)", source=src,
+                                 where=f"selector {sel.text!r}")
+        elif bad.any():
             k, c = (int(x[0]) for x in np.nonzero(bad))
             raise InputError(f"the value at {sel.label}.{cols[c]} is {float(raw[k, c])!r}, not a finite "
-                             f"number (selector {s.selector!r}; PX4 writes NaN for what is not in use)",
+                             f"number (selector {s.selector!r}; PX4 writes NaN for what is not in use; "
+                             "--skip-bad drops it)",
                              source=src,
                              where=_message_where(sel.label, int(index[k]), int(t_ns[k]), start_us))
         if s.transform is None:
