@@ -90,12 +90,13 @@ def py_read(path: Path) -> dict:
                 out["schemas"].setdefault(str(r.id), {"name": r.name, "encoding": r.encoding,
                                                       "data_sha256": _sha(r.data)})
             elif isinstance(r, Channel) and not in_summary:
-                out["channels"].setdefault(str(r.id), {"topic": r.topic, "message_encoding": r.message_encoding,
-                                                       "schema_id": r.schema_id,
-                                                       "metadata": dict(sorted(r.metadata.items()))})
+                out["channels"].setdefault(str(r.id), {
+                    "topic": r.topic, "message_encoding": r.message_encoding, "schema_id": r.schema_id,
+                    "metadata": dict(sorted(r.metadata.items()))})
             elif isinstance(r, Message):
                 topic = out["channels"][str(r.channel_id)]["topic"]
-                out["messages"].append([topic, str(r.log_time), str(r.publish_time), r.sequence, _sha(r.data)])
+                out["messages"].append([topic, str(r.log_time), str(r.publish_time), r.sequence,
+                                        _sha(r.data)])
             elif isinstance(r, Attachment):
                 out["attachments"].append([r.name, r.media_type, str(r.log_time), _sha(r.data)])
             elif isinstance(r, Metadata) and not in_summary:
@@ -131,7 +132,8 @@ def assert_agree(path: Path, ts: dict, *, indexed: bool = True) -> dict:
     by_topic: dict[str, int] = {}
     for m in py["messages"]:
         by_topic[m[0]] = by_topic.get(m[0], 0) + 1
-    assert {py["channels"][k]["topic"]: int(v) for k, v in stats["channel_message_counts"].items()} == by_topic
+    counted = {py["channels"][k]["topic"]: int(v) for k, v in stats["channel_message_counts"].items()}
+    assert counted == by_topic, path
     assert stats["chunk_count"] == idx["chunk_count"]
     return py
 
@@ -143,8 +145,8 @@ def assert_agree(path: Path, ts: dict, *, indexed: bool = True) -> dict:
 def test_samples_through_the_cli(tmp_path: Path) -> None:
     shutil.copytree(SAMPLES, tmp_path / "samples")
     runs = {
-        "joy.mcap": ["samples/joystick_session.mcap", "-s", "roll=/joy.axes[0]*0.5", "-m", "roll=/attitude.roll",
-                     "-f", "mcs:ratio=0.06", "-f", "fd:tau=0.02", "-f", "bd"],
+        "joy.mcap": ["samples/joystick_session.mcap", "-s", "roll=/joy.axes[0]*0.5", "-m",
+                     "roll=/attitude.roll", "-f", "mcs:ratio=0.06", "-f", "fd:tau=0.02", "-f", "bd"],
         "window.mcap": ["samples/joystick_session.mcap", "-s", "roll=/joy.axes[0]*0.5", "-s",
                         "pitch=/joy.axes[1]*0.5", "-f", "mcs:ratio=d1", "--rate", "100", "--start", "10",
                         "--end", "40"],
@@ -179,8 +181,8 @@ def test_samples_through_the_cli(tmp_path: Path) -> None:
 def layout_features() -> list[frozenset[str]]:
     """The distinct layouts of the conformance suite's TenMessages files (padding aside)."""
     names = sorted(p.stem for p in (CONFORMANCE / "TenMessages").glob("*.mcap"))
-    feats = {frozenset(n.removeprefix("TenMessages").replace("sum-offsets", "sumoffsets").split("-")[1:]) - {"pad"}
-             for n in names}
+    toks = [n.removeprefix("TenMessages").replace("sum-offsets", "sumoffsets").split("-")[1:] for n in names]
+    feats = {frozenset(t) - {"pad"} for t in toks}
     return sorted(feats, key=sorted)
 
 
@@ -197,8 +199,8 @@ def json_variant(path: Path, feats: frozenset[str], compression: CompressionType
             index |= bit
     with path.open("wb") as f:
         w = Writer(f, compression=compression, use_chunking="ch" in feats, index_types=index,
-                   repeat_channels="rch" in feats, repeat_schemas="rsh" in feats, use_statistics="st" in feats,
-                   use_summary_offsets="sumoffsets" in feats, chunk_size=1024)
+                   repeat_channels="rch" in feats, repeat_schemas="rsh" in feats,
+                   use_statistics="st" in feats, use_summary_offsets="sumoffsets" in feats, chunk_size=1024)
         w.start(profile="", library="layout-variant")
         sid = w.register_schema("Example", "jsonschema", b'{"type": "object"}')
         c = w.register_channel("example", "json", sid, {"foo": "bar"})
