@@ -1,11 +1,14 @@
 """The ``mcs-replay`` application object, its global options and the error mapping.
 
 Every :class:`~mcs_replay.exceptions.McsReplayError` becomes one line on stderr
-and exit status 2; ``--debug`` adds the traceback.
+and exit status 2; ``--debug`` adds the traceback. SIGINT, SIGTERM and SIGHUP stop the command the way
+Ctrl-C does (so every unfinished output's temporary file is removed), with one line and exit status
+128 + the signal's number.
 """
 
 from __future__ import annotations
 
+import signal
 import sys
 import traceback
 import warnings
@@ -36,6 +39,7 @@ class State:
 
     debug = False
     argv: list[str] = []  # noqa: RUF012 - the arguments main() was called with
+    signal: int | None = None  # the signal that stopped the command, if one did
 
 
 def _version(value: bool) -> None:
@@ -62,6 +66,39 @@ def _show_warning(message: Warning | str, category: type[Warning], filename: str
     _err(f"mcs-replay: warning: {message}")
 
 
+_STOP_SIGNALS = ("SIGINT", "SIGTERM", "SIGHUP")
+
+
+def _on_signal(signum: int, _frame: Any) -> None:
+    # KeyboardInterrupt, whatever the signal: every `finally` and every library's Ctrl-C cleanup runs
+    # (io/atomic.py removes the temporary file of an unfinished output). Typer turns it into exit 130;
+    # main() then says which signal it was and exits with its own status.
+    State.signal = signum
+    raise KeyboardInterrupt
+
+
+def _catch_signals() -> dict[int, Any]:
+    """Route the stop signals to :func:`_on_signal`; return the handlers they had."""
+    before: dict[int, Any] = {}
+    for name in _STOP_SIGNALS:
+        sig = getattr(signal, name, None)
+        if sig is None:
+            continue
+        try:
+            old = signal.getsignal(sig)
+            if old is not signal.SIG_IGN:  # nohup'ed: stay immune
+                signal.signal(sig, _on_signal)
+                before[sig] = old
+        except ValueError:  # not the main thread (main() called from a library user's thread)
+            break
+    return before
+
+
+def _stopped(signum: int) -> None:
+    _err(f"mcs-replay: interrupted by {signal.Signals(signum).name}; unfinished outputs were not written")
+    sys.exit(128 + signum)
+
+
 def main(argv: Sequence[str] | None = None) -> None:
     """Run the CLI; map package errors to one line on stderr and exit status 2.
 
@@ -76,16 +113,29 @@ def main(argv: Sequence[str] | None = None) -> None:
     warnings.simplefilter("always", McsReplayWarning)
     args = list(sys.argv[1:] if argv is None else argv)
     State.argv = args
+    State.signal = None
+    handlers = _catch_signals()
+    try:
+        _run(args)
+    finally:
+        for sig, old in handlers.items():  # main() called in-process (tests): leave the caller's handlers
+            signal.signal(sig, old if old is not None else signal.SIG_DFL)
+
+
+def _run(args: list[str]) -> None:
     try:
         app(args=args, prog_name="mcs-replay")  # Typer handles usage errors itself (exit 2)
+    except SystemExit:
+        if State.signal is not None:
+            _stopped(State.signal)
+        raise
     except McsReplayError as e:
         if State.debug:
             traceback.print_exc()
         _err(f"mcs-replay: error: {e}")
         sys.exit(2)
     except KeyboardInterrupt:
-        _err("mcs-replay: interrupted")
-        sys.exit(130)
+        _stopped(State.signal or signal.SIGINT)
     except BrokenPipeError:
         sys.exit(0)
     except Exception as e:  # a bug: say so in one line unless --debug

@@ -42,8 +42,11 @@ def check_not_input(out: Path, inputs: Iterable[Path]) -> None:
 def atomic_output(path: Path) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it onto ``path`` if the block succeeds.
 
-    On any exception (including KeyboardInterrupt) the temporary file is removed
-    and ``path`` is left as it was.
+    The temporary file is ``.NAME.XXXXXXXX.tmp`` in the destination's directory (``NAME`` the
+    destination's file name, ``XXXXXXXX`` random), so that the rename stays on one file system.
+    On any exception (including KeyboardInterrupt, which the CLI also raises on SIGTERM and SIGHUP)
+    the temporary file is removed and ``path`` is left as it was. Only a process killed outright
+    (SIGKILL, power loss) can leave the temporary file behind; ``path`` is still untouched.
 
     Parameters
     ----------
@@ -63,16 +66,24 @@ def atomic_output(path: Path) -> Iterator[Path]:
         fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=parent)
     except OSError as e:
         raise OutputError(f"cannot write here: {e.strerror}", source=str(path)) from None
-    os.close(fd)
     tmp = Path(tmp_name)
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the file the permissions open() would
     try:
+        os.close(fd)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the file the permissions open() would
         yield tmp
         os.replace(tmp, path)
     except OSError as e:
         raise OutputError(f"cannot write: {e.strerror or e}", source=str(path)) from None
     finally:
-        with contextlib.suppress(FileNotFoundError):
-            tmp.unlink()
+        _remove(tmp)
+
+
+def _remove(tmp: Path) -> None:
+    """Remove ``tmp`` if it is still there, even if a second Ctrl-C / SIGTERM arrives meanwhile."""
+    try:
+        tmp.unlink(missing_ok=True)
+    except KeyboardInterrupt:
+        tmp.unlink(missing_ok=True)
+        raise
