@@ -8,7 +8,7 @@ import tempfile
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 
-from ..exceptions import OutputError
+from ..exceptions import McsReplayError, OutputError
 
 __all__ = ["atomic_output", "check_not_input"]
 
@@ -76,6 +76,10 @@ def atomic_output(path: Path) -> Iterator[Path]:
         os.replace(tmp, path)
     except OSError as e:
         raise OutputError(f"cannot write: {e.strerror or e}", source=str(path)) from None
+    except McsReplayError as e:
+        if e.source == str(tmp):  # a writer named the file it was given: name the one the user asked for
+            e.source = str(path)
+        raise
     finally:
         _remove(tmp)
 
