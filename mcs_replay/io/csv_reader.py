@@ -56,11 +56,20 @@ def _numeric(path: Path, frame: pd.DataFrame, col: str) -> np.ndarray:
 
 def _times_ns(path: Path, frame: pd.DataFrame, col: str, unit: TimeUnit) -> np.ndarray:
     raw = frame[col]
+    limit = np.iinfo(np.int64).max // unit.ns  # int64 nanoseconds: about +-292 years
     if pd.api.types.is_integer_dtype(raw.dtype):
-        t = raw.to_numpy(dtype=np.int64) * np.int64(unit.ns)
+        whole = raw.to_numpy(dtype=np.int64)
+        out = np.flatnonzero((whole > limit) | (whole < -limit))
     else:
-        t = np.round(_numeric(path, frame, col) * unit.ns).astype(np.int64)
-    back = np.flatnonzero(np.diff(t) < 0)
+        secs = _numeric(path, frame, col)
+        out = np.flatnonzero(~(np.abs(secs) < limit))
+    if out.size:  # checked before scaling: int64 would wrap around silently
+        i = int(out[0])
+        raise InputError(f"time {raw.iloc[i]} in column {col!r} is out of range: times in nanoseconds "
+                         "must fit in int64 (about +-292 years)", source=str(path), where=f"row {i + 2}")
+    t = whole * np.int64(unit.ns) if pd.api.types.is_integer_dtype(raw.dtype) else \
+        np.round(secs * unit.ns).astype(np.int64)
+    back = np.flatnonzero(t[1:] < t[:-1])
     if back.size:
         i = int(back[0]) + 1
         raise InputError(f"timestamps go backwards: {raw.iloc[i]} after {raw.iloc[i - 1]} "
@@ -179,9 +188,10 @@ def csv_info(path: Path, *, time_column: str | None = None, time_unit: TimeUnit 
                   "columns": []}
     if len(frame):
         t_ns = _times_ns(path, frame, tcol, time_unit)
-        d = np.diff(t_ns)
+        d = np.diff(t_ns.astype(np.float64))  # float: a span of more than 292 years overflows int64
         d = d[d > 0]
-        info.update(start_s=t_ns[0] / 1e9, end_s=t_ns[-1] / 1e9, duration_s=(t_ns[-1] - t_ns[0]) / 1e9,
+        info.update(start_s=t_ns[0] / 1e9, end_s=t_ns[-1] / 1e9,
+                    duration_s=(float(t_ns[-1]) - float(t_ns[0])) / 1e9,
                     rate_hz=(1e9 / float(np.median(d))) if d.size else None)
     for c in cols:
         if c == tcol:

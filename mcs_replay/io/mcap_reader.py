@@ -217,7 +217,7 @@ def iter_mcap(path: Path, *, source: str | None = None) -> Iterator[tuple]:
         the message names the byte offset.
     """
     from mcap.exceptions import EndOfFile, InvalidMagic, RecordLengthLimitExceeded
-    from mcap.records import Channel, Chunk, DataEnd, Footer, Message, Schema
+    from mcap.records import Channel, Chunk, DataEnd, Footer, Message, Schema, Statistics
     from mcap.stream_reader import CRCValidationError
 
     path = Path(path)
@@ -237,6 +237,7 @@ def iter_mcap(path: Path, *, source: str | None = None) -> Iterator[tuple]:
         first = True
         in_summary = False
         footer_seen = False
+        n_messages = n_chunks = 0  # checked against the summary's Statistics, if it has one
         while True:
             try:
                 record = next(records)
@@ -248,6 +249,7 @@ def iter_mcap(path: Path, *, source: str | None = None) -> Iterator[tuple]:
             first = False
             offset, start = start, f.tell()
             if type(record) is Chunk:
+                n_chunks += 1
                 yield (RECORD, record, offset, in_summary)
                 data = _decompress(record, offset, src)
                 n = len(data)
@@ -262,6 +264,7 @@ def iter_mcap(path: Path, *, source: str | None = None) -> Iterator[tuple]:
                             if length < 22:
                                 raise struct.error(f"message record at {pos} is too short")
                             ch, _seq, lt = msg_unpack(data, pos + 9)
+                            n_messages += 1
                             yield (MSG, ch, lt, data, pos, end)
                         elif op == _OP_SCHEMA:
                             yield (RECORD, _read_inner(Schema, data, pos, end), offset, in_summary)
@@ -276,8 +279,17 @@ def iter_mcap(path: Path, *, source: str | None = None) -> Iterator[tuple]:
                 m = record
                 buf = pack_msg(_OP_MESSAGE, 22 + len(m.data), m.channel_id, m.sequence, m.log_time,
                                m.publish_time) + m.data
+                n_messages += 1
                 yield (MSG, m.channel_id, m.log_time, buf, 0, len(buf))
             else:
+                if type(record) is Statistics and (record.message_count, record.chunk_count) != \
+                        (n_messages, n_chunks):
+                    # a record whose opcode byte was damaged is skipped as an unknown record: without
+                    # a data-section CRC only the counts tell that a chunk or a message went missing
+                    raise InputError(f"the summary counts {record.message_count} messages in "
+                                     f"{record.chunk_count} chunks; the data section holds {n_messages} "
+                                     f"in {n_chunks}: records are damaged or missing", source=src,
+                                     where=f"statistics at byte {offset}")
                 if type(record) is DataEnd:
                     in_summary = True
                 elif type(record) is Footer:
