@@ -18,9 +18,11 @@ import numpy as np
 from .exceptions import InputError, McsReplayWarning
 from .signals import Signal
 
-__all__ = ["RateChoice", "TickGrid", "infer_rate", "make_grid", "sample_hold"]
+__all__ = ["MAX_TICKS", "RateChoice", "TickGrid", "infer_rate", "make_grid", "sample_hold"]
 
 NS_PER_S = 1_000_000_000
+MAX_TICKS = 1 << 28
+"""The most ticks a grid may hold (268 million: 31 days at 100 Hz); more is a damaged timestamp."""
 
 
 @dataclass(frozen=True)
@@ -126,7 +128,8 @@ def make_grid(setpoints: Sequence[Signal], rate_hz: float, *, origin_ns: int | N
     Raises
     ------
     InputError
-        If a stream is empty, the rate is not positive or the window holds no tick.
+        If a stream is empty, the rate is not positive, the window holds no tick or more
+        than :data:`MAX_TICKS`.
     """
     if not (math.isfinite(rate_hz) and rate_hz > 0):
         raise InputError(f"the rate must be a positive number of Hz, got {rate_hz!r}",
@@ -154,6 +157,10 @@ def make_grid(setpoints: Sequence[Signal], rate_hz: float, *, origin_ns: int | N
         raise InputError(
             f"no tick in the window [{(lo - origin) / 1e9:.6g} s, {(hi - origin) / 1e9:.6g} s] "
             "of the log (check --start/--end)")
+    if k1 - k0 + 1 > MAX_TICKS:  # a damaged or far-off timestamp: refuse before allocating the grid
+        raise InputError(
+            f"the grid would hold {k1 - k0 + 1} ticks ({(hi - lo) / 1e9:.6g} s at {rate_hz:g} Hz), more than "
+            f"{MAX_TICKS}: check the log's timestamps, or cut a window with --start/--end")
     k = np.arange(k0, k1 + 1, dtype=np.float64)
     t_ns = t0 + np.round(k * period).astype(np.int64)
     return TickGrid(t_ns=t_ns, rate_hz=float(rate_hz), origin_ns=origin)

@@ -17,6 +17,8 @@ from mcs_replay.io.csv_reader import csv_info, read_csv_signals
 from mcs_replay.io.mcap_reader import mcap_info, read_mcap_signals
 from mcs_replay.signals import parse_signal_spec
 
+from .conftest import run_cli
+
 
 def _log(compression: CompressionType, chunked: bool) -> bytes:
     buf = io.BytesIO()
@@ -97,3 +99,23 @@ def test_csv_span_of_more_than_292_years_is_described_without_overflow(tmp_path:
         got = read_csv_signals(path, [parse_signal_spec("v")]).signals[0]
     assert info["duration_s"] == 18e9 and info["rate_hz"] == pytest.approx(1 / 18e9)
     np.testing.assert_array_equal(got.t_ns, [-9_000_000_000_000_000_000, 9_000_000_000_000_000_000])
+
+
+def test_a_far_off_timestamp_is_refused_before_the_grid_is_allocated(tmp_path: Path) -> None:
+    """Found by the atheris harness' design review: one log_time of 1e18 ns (a damaged byte) asked
+    numpy for a 745 GiB grid: an internal MemoryError, or the machine's memory."""
+    path = tmp_path / "far.mcap"
+    with path.open("wb") as f:
+        w = Writer(f)
+        w.start()
+        c = w.register_channel("/s", "json", 0)
+        for i in range(10):
+            w.add_message(c, i * 10_000_000, b'{"v": %d}' % i, i * 10_000_000, i)
+        w.add_message(c, 10**18, b'{"v": 1}', 10**18, 10)
+        w.finish()
+    proc = run_cli("filter", str(path), "-s", "/s.v", "-f", "bd", "-o", str(tmp_path / "o.mcap"))
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.strip().splitlines()[-1] == (
+        f"mcs-replay: error: {path}: the grid would hold 100000000001 ticks (1e+09 s at 100 Hz), more than "
+        "268435456: check the log's timestamps, or cut a window with --start/--end")
+    assert not (tmp_path / "o.mcap").exists()
