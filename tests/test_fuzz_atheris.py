@@ -10,6 +10,7 @@ tests/test_fuzz_regressions.py.
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import shutil
@@ -63,6 +64,10 @@ def build_corpus(d: Path) -> list[Path]:
 
 @pytest.mark.skipif(SECONDS <= 0 and not RUNS, reason="MCS_REPLAY_FUZZ_SECONDS=0")
 def test_fuzz_mcap_filter_path_for_a_bounded_time(tmp_path: Path) -> None:
+    if importlib.util.find_spec("atheris") is None:
+        if os.environ.get("MCS_REPLAY_CI") == "1":
+            pytest.fail("MCS_REPLAY_CI=1 but atheris is not installed (pip install -e '.[test]')")
+        pytest.skip("atheris not installed")
     dirs = build_corpus(tmp_path)
     art = tmp_path / "findings"
     art.mkdir()
