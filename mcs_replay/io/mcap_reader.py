@@ -466,6 +466,7 @@ def _records(f: Any, size: int, src: str, rec: Recovery | None) -> Iterator[tupl
     pos = 8
     in_summary = False
     first = True
+    n_messages = n_chunks = 0  # of the data section, checked against the summary's Statistics
     unprotected: set[str] = set()  # records of the data section that no CRC of their own covers
     padded: list[int] = []  # data-section records longer than their fields (padding could hide records)
     while True:
@@ -531,6 +532,7 @@ def _records(f: Any, size: int, src: str, rec: Recovery | None) -> Iterator[tupl
                               offset, where=where)
             buf = head + body
             ch, _seq, lt = msg_unpack(buf, 9)
+            n_messages += 1
             if rec is not None:
                 unprotected.add("Message")
                 rec.messages += 1
@@ -553,6 +555,7 @@ def _records(f: Any, size: int, src: str, rec: Recovery | None) -> Iterator[tupl
                 raise _Damage(f"corrupt chunk header: {type(e).__name__}: {e}", offset, where=where) from None
             if used != length and rec is not None and not in_summary:
                 padded.append(offset)
+            n_chunks += 1
             del body
             try:
                 data = _decompress(chunk, offset, src)
@@ -577,6 +580,7 @@ def _records(f: Any, size: int, src: str, rec: Recovery | None) -> Iterator[tupl
                         if clen < 22:
                             raise struct.error(f"message record at {cpos} is too short")
                         ch, _seq, lt = msg_unpack(data, cpos + 9)
+                        n_messages += 1
                         yield (MSG, ch, lt, data, cpos, end)
                     elif cop == _OP_SCHEMA:
                         yield (RECORD, _read_inner(Schema, data, cpos, end), offset, in_summary)
@@ -623,6 +627,12 @@ def _records(f: Any, size: int, src: str, rec: Recovery | None) -> Iterator[tupl
                 raise _Damage(f"the file does not end with the MCAP magic (bad magic bytes at byte {pos})",
                               pos)
             return
+        if op == 0x0B and (record.message_count, record.chunk_count) != (n_messages, n_chunks):
+            # a record whose opcode byte was damaged is skipped as an unknown record: without a
+            # data-section CRC only the counts tell that a chunk or a message went missing
+            raise _Damage(f"the summary counts {record.message_count} messages in {record.chunk_count} "
+                          f"chunks; the data section holds {n_messages} in {n_chunks}: records are damaged "
+                          "or missing", offset, where=f"statistics at byte {offset}", fatal=True)
         yield (RECORD, record, offset, in_summary)
 
 
