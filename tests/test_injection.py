@@ -207,3 +207,29 @@ def test_the_command_line_takes_payloads_as_data(sentinel: Path, tmp_path: Path,
             assert e.value.code == 2, (args, err)
             assert "Traceback" not in err and ("error" in err.lower()), (args, err)
             assert not (tmp_path / "o.mcap").exists()
+
+
+def test_session_files_are_data(sentinel: Path, tmp_path: Path, capsys) -> None:
+    """A session file's values are parsed as the flags' texts are, keys are checked, nothing is run."""
+    from mcs_replay.cli.app import main
+    from mcs_replay.session import load_session
+
+    from .conftest import SAMPLES
+
+    heli = SAMPLES / "helicopter_telemetry.csv"
+    f = tmp_path / "s.toml"
+    for p in payloads(sentinel)[::2]:
+        q = json.dumps(p)
+        for body in (f"setpoint = [{q}]\nfilter = [\"bd\"]\n", f"setpoint = [\"setpoint\"]\nfilter = [{q}]\n",
+                     f"{q} = 1\n", f"rate = {q}\n", f"[gains]\nkp = {q}\n", p):
+            f.write_text(body)
+            try:
+                load_session(f)
+            except McsReplayError as e:
+                assert str(e).startswith(str(f)), str(e)
+                continue
+            with pytest.raises(SystemExit) as e:  # loaded as data: the selector or spec is then refused
+                main(["filter", str(heli), "--config", str(f), "-o", str(tmp_path / "o.csv")])
+            err = capsys.readouterr().err
+            assert e.value.code == 2 and "Traceback" not in err, err
+    assert not sentinel.exists()
