@@ -14,6 +14,10 @@ that every reader's ``info`` gets the same marks. It finds:
   roll of ``vehicle_attitude.q``, ``vehicle_rates_setpoint.roll`` ~
   ``vehicle_angular_velocity.xyz[0]``, ``trajectory_setpoint.position[2]`` ~
   ``vehicle_local_position.z``;
+- the same quaternion (fields ``x, y, z, w``) under a setpoint topic and its
+  state topic: ``roll(/attitude_setpoint.pose.orientation)`` ~
+  ``roll(/attitude.pose.orientation)``, and pitch and yaw alike (the
+  components themselves are then not paired);
 - a lone ``setpoint``/``reference`` column beside exactly one other column that
   is not a controller output (the helicopter's ``setpoint`` ~ ``angle``);
 - joystick axes (``/joy.axes[i]``, ``manual_control_setpoint.*``): setpoints
@@ -241,6 +245,36 @@ def _name_pairs(topics: Mapping[str, Sequence[str]], taken: set[str]) -> list[Pa
     return pairs
 
 
+def _quaternions(fields: Sequence[str]) -> dict[str, tuple[str, ...]]:
+    """Quaternion fields of one topic: prefix ``P`` -> its four selectors ``P.x, P.y, P.z, P.w``."""
+    have = set(fields)
+    out: dict[str, tuple[str, ...]] = {}
+    for f in fields:
+        if f.endswith(".w"):
+            base = f[:-2]
+            parts = tuple(f"{base}.{c}" for c in "xyzw")
+            if all(c in have for c in parts):
+                out[base] = parts
+    return out
+
+
+def _quaternion_pairs(topics: Mapping[str, Sequence[str]], taken: set[str]) -> tuple[list[Pair], set[str]]:
+    """Roll/pitch/yaw pairs of quaternions that pair by name; also the component fields they cover."""
+    quats = {topic: _quaternions(fields) for topic, fields in topics.items()}
+    found = _name_pairs({t: list(q) for t, q in quats.items() if q}, taken)
+    pairs: list[Pair] = []
+    covered: set[str] = set()
+    parts = {base: comps for q in quats.values() for base, comps in q.items()}
+    for p in found:
+        if p.state is None:
+            continue
+        for ang in _ANGLES:
+            pairs.append(Pair(f"{ang}({p.setpoint})", f"{ang}({p.state})", ang,
+                              f"the {ang} of the quaternions: {p.why}"))
+        covered.update(parts[p.setpoint], parts[p.state])
+    return pairs, covered
+
+
 def _lone_setpoint_pairs(topics: Mapping[str, Sequence[str]], taken: set[str]) -> list[Pair]:
     """A field named only by a setpoint word beside exactly one field that is not a controller output."""
     pairs: list[Pair] = []
@@ -287,6 +321,9 @@ def find_pairs(topics: Mapping[str, Sequence[str]]) -> list[Pair]:
 
     add(_px4_pairs(topics))
     add(_joystick_pairs(topics))
+    quat_pairs, covered = _quaternion_pairs(topics, taken)
+    add(quat_pairs)
+    taken |= covered
     add(_name_pairs(topics, taken))
     add(_lone_setpoint_pairs(topics, taken | {p.state for p in pairs if p.state}))
     seen: dict[str, int] = {}

@@ -640,8 +640,7 @@ def starter_text(info: Mapping[str, Any], log: str, *, time_column: str | None =
     for line in (
         "--- closed loop: replay, sweep --plant, tune (uncomment and edit) ---",
         'plant = "quadrotor"            # or "helicopter"',
-        'mode = "attitude"              # quadrotor: attitude (roll, pitch, yaw, z) or position (x, y, z,'
-        '                               # yaw)',
+        'mode = "attitude"              # quadrotor: attitude (roll, pitch, yaw, z) or position (x, y, z, yaw)',  # noqa: E501
         'plant-params = "plant.toml"    # e.g. from `mcs-replay fit ... -o plant.toml`',
         'run = ["mcs:ratio=0.1", "fd"]  # replay/tune; default: the paper\'s two runs',
         'metric = "istae"',

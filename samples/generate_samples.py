@@ -6,7 +6,10 @@ writes ``helicopter_telemetry.csv`` (the 1-DOF helicopter of the paper's
 Section IV under its conventional PID, simulated), ``joystick_session.mcap``
 (a synthetic pilot joystick session with a simulated attitude response, JSON)
 and ``joystick_session_ros2.mcap`` (the same session as a ROS 2 bag: CDR
-``sensor_msgs/msg/Joy`` and ``geometry_msgs/msg/PoseStamped``). Every
+``sensor_msgs/msg/Joy`` and ``geometry_msgs/msg/PoseStamped``) and
+``attitude_session_protobuf.mcap`` (the same session as a robot publishing
+Foxglove protobuf messages: the attitude command and the measured attitude,
+each a ``foxglove.PoseInFrame``). Every
 random number comes from ``numpy.random.default_rng(SEED)``-derived streams and
 no wall-clock time is written, so two runs give identical files.
 
@@ -844,9 +847,86 @@ def write_joystick_ros2_mcap(path: Path, rng: np.random.Generator) -> None:
 
 
 # --------------------------------------------------------------------------------------------------
+# attitude_session_protobuf.mcap
+
+
+def attitude_command(joy_t: np.ndarray, axes: np.ndarray) -> np.ndarray:
+    """The attitude the sticks command: roll and pitch ``ANGLE_SCALE * stick``, yaw the integral of
+    the commanded yaw rate ``ANGLE_SCALE * stick`` (rad/s, held between /joy messages), wrapped.
+
+    Parameters
+    ----------
+    joy_t : numpy.ndarray
+        Shape (n,), int64: /joy stamps, ns since the session start.
+    axes : numpy.ndarray
+        Shape (n, 4): the sticks as published.
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape (n, 3): roll, pitch, yaw commanded at each /joy stamp, rad.
+    """
+    rate = axes[:, 2] * ANGLE_SCALE
+    dt = np.diff(joy_t.astype(np.float64)) / 1e9
+    yaw = np.concatenate(([0.0], np.cumsum(rate[:-1] * dt)))
+    yaw = (yaw + math.pi) % (2.0 * math.pi) - math.pi
+    return np.column_stack((axes[:, 0] * ANGLE_SCALE, axes[:, 1] * ANGLE_SCALE, yaw))
+
+
+def write_attitude_protobuf_mcap(path: Path, rng: np.random.Generator) -> None:
+    """Write the joystick session as Foxglove protobuf messages: the attitude command and the attitude.
+
+    /attitude_setpoint carries the attitude the sticks command
+    (:func:`attitude_command`) at each /joy stamp, /attitude the measured
+    attitude of the JSON sample; both are
+    ``foxglove.PoseInFrame`` with the orientation as a quaternion (Z-Y-X) at a
+    held position, ``timestamp`` the stamp, log_time the stamp plus a recorder
+    delay (as for the ROS 2 sample).
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The file to write (protobuf messages, FileDescriptorSet schemas, zstd chunks).
+    rng : numpy.random.Generator
+        The joystick stream (as for the JSON sample); one more child of it draws the delays.
+    """
+    from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
+    from mcap.writer import CompressionType
+    from mcap_protobuf.writer import Writer
+
+    joy_t, axes, _buttons, att_t, att = joystick_session(rng)
+    rng_sp_delay, rng_pose_delay = rng.spawn(1)[0].spawn(2)
+    sp_stamp = START_NS + joy_t
+    pose_stamp = START_NS + att_t
+    sp_log = recorder_log_times(sp_stamp, rng_sp_delay)
+    pose_log = recorder_log_times(pose_stamp, rng_pose_delay)
+    cmd = attitude_command(joy_t, axes).round(6)
+    q_sp = quaternion_zyx(cmd[:, 0], cmd[:, 1], cmd[:, 2])
+    q_pose = quaternion_zyx(att[:, 0].round(6), att[:, 1].round(6), att[:, 2].round(6))
+    events = sorted([(int(t), 0, k) for k, t in enumerate(sp_log)]
+                    + [(int(t), 1, k) for k, t in enumerate(pose_log)])
+    px, py, pz = HOVER_POSITION
+    with path.open("wb") as fh:
+        writer = Writer(fh, chunk_size=256 * 1024, compression=CompressionType.ZSTD)
+        seq = [0, 0]
+        for t, which, k in events:
+            stamp, q, topic = ((int(sp_stamp[k]), q_sp[k], "/attitude_setpoint") if which == 0
+                               else (int(pose_stamp[k]), q_pose[k], "/attitude"))
+            msg = PoseInFrame(frame_id="map")
+            msg.timestamp.seconds, msg.timestamp.nanos = divmod(stamp, 1_000_000_000)
+            msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = px, py, pz
+            w, x, y, z = (float(v) for v in q)
+            o = msg.pose.orientation
+            o.x, o.y, o.z, o.w = x, y, z, w
+            writer.write_message(topic, msg, log_time=t, publish_time=t, sequence=seq[which])
+            seq[which] += 1
+        writer.finish()
+
+
+# --------------------------------------------------------------------------------------------------
 
 def main(argv: list[str] | None = None) -> int:
-    """Write the three samples into ``--out`` (default: this script's folder) and print their sha256.
+    """Write the four synthetic samples into ``--out`` (default: this script's folder) and print their sha256.
 
     Parameters
     ----------
@@ -871,7 +951,9 @@ def main(argv: list[str] | None = None) -> int:
     write_joystick_mcap(mcap_path, joy_rng)
     ros2_path = args.out / "joystick_session_ros2.mcap"
     write_joystick_ros2_mcap(ros2_path, np.random.default_rng(SEED).spawn(2)[1])  # the same session
-    for p in (csv_path, mcap_path, ros2_path):
+    pb_path = args.out / "attitude_session_protobuf.mcap"
+    write_attitude_protobuf_mcap(pb_path, np.random.default_rng(SEED).spawn(2)[1])
+    for p in (csv_path, mcap_path, ros2_path, pb_path):
         digest = hashlib.sha256(p.read_bytes()).hexdigest()
         print(f"{digest}  {p.name}  ({p.stat().st_size} bytes)")
     m = step_metrics(run)

@@ -153,3 +153,14 @@ def test_shared_acsl_csv():
         assert p.state in columns and "time" not in p.state.lower() and "error" not in p.state.lower()
     info = log_info(ACSL, time_column="Current time [s]")
     assert {p["setpoint"] for p in info["pairs"]} == set(pairs)
+
+
+def test_quaternions_under_a_setpoint_topic_pair_as_angles_not_components():
+    from mcs_replay.pairing import find_pairs
+
+    q = lambda topic: [f"{topic}.pose.orientation.{c}" for c in "xyzw"]  # noqa: E731
+    pairs = find_pairs({"/attitude_setpoint": q("/attitude_setpoint"), "/attitude": q("/attitude"),
+                        "/other": ["/other.pose.orientation.x"]})
+    assert [(p.setpoint, p.state, p.name) for p in pairs] == [
+        (f"{a}(/attitude_setpoint.pose.orientation)", f"{a}(/attitude.pose.orientation)", a)
+        for a in ("roll", "pitch", "yaw")]

@@ -246,3 +246,43 @@ def test_cli_info_filter_and_replay(log: Path, tmp_path: Path) -> None:
             "--mode", "attitude", "--table", str(table), "-q", check=True)
     metrics = pd.read_csv(table)
     assert (metrics["axis"] == "yaw").any() and set(metrics["run"]) >= {"mcs", "conventional"}
+
+
+# --------------------------------------------------------------------------------------------------
+# the bundled protobuf sample
+
+
+def test_protobuf_sample_is_the_json_session_as_foxglove_messages(tmp_path: Path) -> None:
+    import importlib.util
+    import sys
+
+    from mcs_replay.io.readers import log_info
+
+    from .conftest import SAMPLES
+
+    sample = SAMPLES / "attitude_session_protobuf.mcap"
+    assert sample.stat().st_size < 1_000_000
+    spec = importlib.util.spec_from_file_location("generate_samples", SAMPLES / "generate_samples.py")
+    gen = importlib.util.module_from_spec(spec)
+    sys.modules.setdefault("generate_samples", gen)
+    spec.loader.exec_module(gen)
+    pb = read(sample, "roll(/attitude_setpoint.pose.orientation)", "pitch(/attitude_setpoint.pose.orientation)",
+              "roll(/attitude.pose.orientation)", "yaw(/attitude.pose.orientation)",
+              time_source=TimeSource.HEADER)
+    js = read(SAMPLES / "joystick_session.mcap", "/joy.axes[0]", "/joy.axes[1]", "/attitude.roll",
+              "/attitude.yaw")
+    for r, j in zip(pb.signals, js.signals, strict=True):
+        np.testing.assert_array_equal(r.t_ns, j.t_ns)  # the stamps are the JSON log's times
+    for k in (0, 1):  # the command is ANGLE_SCALE times the stick
+        np.testing.assert_allclose(pb.signals[k].values, gen.ANGLE_SCALE * js.signals[k].values, atol=1e-9)
+    np.testing.assert_allclose(pb.signals[2].values, js.signals[2].values, atol=1e-9)
+    np.testing.assert_allclose(pb.signals[3].values, np.unwrap(js.signals[3].values), atol=1e-9)
+    pairs = {(p["setpoint"], p["state"]) for p in log_info(sample)["pairs"]}
+    for ang in ("roll", "pitch", "yaw"):
+        assert (f"{ang}(/attitude_setpoint.pose.orientation)", f"{ang}(/attitude.pose.orientation)") in pairs
+    a, b = tmp_path / "a.mcap", tmp_path / "b.mcap"
+    for p in (a, b):
+        gen.write_attitude_protobuf_mcap(p, np.random.default_rng(gen.SEED).spawn(2)[1])
+    assert a.read_bytes() == b.read_bytes()
+    assert [m[:5] for m in protobuf_messages(a)] == [m[:5] for m in protobuf_messages(sample)], \
+        "samples/attitude_session_protobuf.mcap is stale: run python samples/generate_samples.py"
