@@ -381,7 +381,7 @@ def _write_mcap(job: ReplayJob, log: Any, plant: Any, runs: Sequence[Run], named
     if log.format is LogFormat.ULOG:  # the ULog's topics go in as JSON channels
         from .io.ulog_mcap import ulog_source
 
-        source, records = ulog_source(job.log)
+        source, records = ulog_source(job.log, recover=job.recover)
     with atomic_output(job.out) as tmp:
         write_augmented_mcap(
             tmp, result, input_path=job.log if log.format is LogFormat.MCAP else None,

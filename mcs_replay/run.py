@@ -255,7 +255,7 @@ def _write_out(job: FilterJob, log: LogSignals, result: PipelineResult,
             if log.format is LogFormat.ULOG:  # the ULog's topics go in as JSON channels
                 from .io.ulog_mcap import ulog_source
 
-                source, records = ulog_source(job.log)
+                source, records = ulog_source(job.log, recover=job.recover)
             write_augmented_mcap(
                 tmp, result, input_path=job.log if log.format is LogFormat.MCAP else None,
                 command_line=list(command_line), version=__version__,

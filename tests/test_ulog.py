@@ -369,6 +369,30 @@ def test_damaged_files_on_the_cli(tmp_path, damage):
     assert not (tmp_path / "o.mcap").exists()
 
 
+def test_recover_reads_every_message_before_a_cut(tmp_path):
+    """A log cut short (a power loss): --recover reads every whole message before the cut, and says so."""
+    data = SAMPLE.read_bytes()
+    sel = specs("vehicle_rates_setpoint.roll", "vehicle_angular_velocity.xyz[0]")
+    full = read_signals(SAMPLE, sel)
+    for n in (len(data) // 2 + 3, len(data) - 1):
+        p = tmp_path / f"cut{n}.ulg"
+        p.write_bytes(data[:n])
+        with pytest.raises(InputError, match="--recover reads every message before it"):
+            read_signals(p, sel)
+        got = read_signals(p, sel, recover=True)
+        assert any("damaged log (--recover)" in note and f"ends at byte {n}" in note for note in got.notes)
+        for a, b in zip(got.signals, full.signals, strict=True):
+            assert 0 < len(a) <= len(b)
+            assert a.t_ns.tolist() == b.t_ns[: len(a)].tolist()  # a prefix of the whole log's samples
+            np.testing.assert_array_equal(a.values, b.values[: len(a)])
+        assert log_info(p, recover=True)["recovery"]["note"].startswith("the file ends at byte")
+    out = tmp_path / "o.mcap"
+    proc = run_cli("filter", str(p), "-s", "vehicle_rates_setpoint.roll", "-f", "fd", "--recover", "-o",
+                   str(out), cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert "damaged log (--recover)" in proc.stderr and out.exists()
+
+
 # --- the other real logs (shared data) ------------------------------------------------------
 
 

@@ -176,8 +176,8 @@ TimeSourceOpt = Annotated[TimeSource, typer.Option(
 
 
 RecoverOpt = Annotated[bool, typer.Option(
-    "--recover", help="MCAP: if the log is damaged (truncated, corrupt), process the intact part -- every "
-    "message before the damage -- and say what was lost, instead of stopping.")]
+    "--recover", help="MCAP and ULog: if the log is damaged (truncated, corrupt), process the intact "
+    "part -- every message before the damage -- and say what was lost, instead of stopping.")]
 SkipBadOpt = Annotated[bool, typer.Option(
     "--skip-bad", help="Drop non-finite samples (NaN, inf, empty cells, JSON null) and count them, instead "
     "of stopping at the first.")]

@@ -59,7 +59,7 @@ def _print_table(title: str, rows: Sequence[Sequence[str]]) -> None:
 
 @app.command()
 def info(
-    log: Annotated[Path, typer.Argument(help="An MCAP or CSV log.")],
+    log: Annotated[Path, typer.Argument(help="A log: MCAP (JSON, ROS 2, protobuf), PX4 ULog or CSV.")],
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON document.")] = False,
     time_column: TimeColumnOpt = None,
     time_unit: TimeUnitOpt = TimeUnit.S,
@@ -142,7 +142,7 @@ def _print_pairs(out: Any, data: dict) -> None:
 @app.command("filter")
 @with_session
 def filter_(
-    log: Annotated[Path, typer.Argument(help="An MCAP or CSV log.")],
+    log: Annotated[Path, typer.Argument(help="A log: MCAP (JSON, ROS 2, protobuf), PX4 ULog or CSV.")],
     setpoint: SetpointOpt,
     filters: FilterOpt,
     measured: MeasuredOpt = None,

@@ -14,7 +14,7 @@ from .common import TimeColumnOpt, TimeUnitOpt, err
 
 @app.command()
 def init(
-    log: Annotated[Path, typer.Argument(help="An MCAP or CSV log.")],
+    log: Annotated[Path, typer.Argument(help="A log: MCAP (JSON, ROS 2, protobuf), PX4 ULog or CSV.")],
     out: Annotated[Path, typer.Option("-o", "--out", help="The session file to write (.toml).")],
     force: Annotated[bool, typer.Option("--force", help="Overwrite the file if it exists.")] = False,
     time_column: TimeColumnOpt = None,

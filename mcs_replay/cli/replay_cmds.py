@@ -27,7 +27,7 @@ from .config import with_session
 @app.command()
 @with_session
 def replay(
-    log: Annotated[Path, typer.Argument(help="An MCAP or CSV log.")],
+    log: Annotated[Path, typer.Argument(help="A log: MCAP (JSON, ROS 2, protobuf), PX4 ULog or CSV.")],
     setpoint: SetpointOpt,
     plant: Annotated[str, typer.Option("--plant", help="helicopter or quadrotor.")],
     measured: MeasuredOpt = None,

@@ -30,7 +30,7 @@ _TOP = 10
 @with_session
 def sweep(
     logs: Annotated[list[Path], typer.Argument(
-        help="MCAP or CSV logs; each gives one row per setting and axis.")],
+        help="Logs (MCAP, ULog or CSV); each gives one row per setting and axis.")],
     setpoint: SetpointOpt,
     grids: Annotated[list[str], typer.Option(
         "-f", "--filter", metavar="NAME:key=GRID,...",

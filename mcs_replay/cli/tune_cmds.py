@@ -28,7 +28,7 @@ from .config import with_session
 @with_session
 def tune(
     logs: Annotated[list[Path], typer.Argument(
-        help="One or more MCAP or CSV logs, read with the same selectors.")],
+        help="One or more logs (MCAP, ULog or CSV), read with the same selectors.")],
     setpoint: SetpointOpt,
     plant: Annotated[str, typer.Option("--plant", help="helicopter or quadrotor.")],
     params: Annotated[str, typer.Option(
@@ -140,7 +140,7 @@ def _print_tune(report: Any) -> None:
 @app.command()
 @with_session
 def fit(
-    log: Annotated[Path, typer.Argument(help="An MCAP or CSV log with the command sent and the reading.")],
+    log: Annotated[Path, typer.Argument(help="A log (MCAP, ULog or CSV) with the command and the reading.")],
     measured: Annotated[str, typer.Option(
         "-m", "--measured", metavar="[NAME=]SELECTOR",
         help="The measured reading (helicopter: the normalized pot reading, e.g. angle).")],

@@ -81,7 +81,7 @@ def read_signals(path: Path, specs: Sequence[SignalSpec], *, time_column: str | 
         MCAP only: each sample at its message's log_time (``LOG``) or at the message's
         own header stamp (``HEADER``).
     recover : bool
-        MCAP only: read the intact part of a damaged file (every message before
+        MCAP and ULog: read the intact part of a damaged file (every message before
         the damage) instead of raising; a note says what was lost.
     skip_bad : bool
         Drop non-finite samples (NaN, infinities, empty cells, JSON null, a
@@ -111,7 +111,7 @@ def read_signals(path: Path, specs: Sequence[SignalSpec], *, time_column: str | 
         elif fmt is LogFormat.ULOG:
             from .ulog_reader import read_ulog_signals
 
-            log = read_ulog_signals(Path(path), specs, skip_bad=skip_bad)
+            log = read_ulog_signals(Path(path), specs, skip_bad=skip_bad, recover=recover)
         else:
             from .csv_reader import read_csv_signals
 
@@ -179,7 +179,7 @@ def log_info(path: Path, *, time_column: str | None = None, time_unit: TimeUnit 
     elif fmt is LogFormat.ULOG:
         from .ulog_reader import ulog_info
 
-        data = ulog_info(Path(path))
+        data = ulog_info(Path(path), recover=recover)
     else:
         from .csv_reader import csv_info
 

@@ -253,13 +253,17 @@ def _text(v: Any) -> str:
     return str(v)
 
 
-def ulog_source(path: Path) -> tuple[list[SourceChannel], list[tuple[str, dict[str, str]]]]:
+def ulog_source(path: Path, *, recover: bool = False
+                ) -> tuple[list[SourceChannel], list[tuple[str, dict[str, str]]]]:
     """Build the channels and metadata records that carry a whole ULog into an MCAP.
 
     Parameters
     ----------
     path : Path
         The ``.ulg`` file (parsed here, every topic).
+    recover : bool
+        Carry the intact part of a truncated or damaged file (see
+        :func:`~mcs_replay.io.ulog_reader.load_ulog`).
 
     Returns
     -------
@@ -276,7 +280,7 @@ def ulog_source(path: Path) -> tuple[list[SourceChannel], list[tuple[str, dict[s
         If the file is not a readable ULog.
     """
     path = Path(path)
-    ulog = load_ulog(path)
+    ulog = load_ulog(path, recover=recover)
     channels = [_topic_channel(d, str(path))
                 for d in sorted(ulog.data_list, key=lambda d: (d.name, d.multi_id))]
     log = _log_channel(ulog)

@@ -134,8 +134,12 @@ def parse_ulog_selector(text: str) -> UlogSelector:
 # loading
 
 
-def _check_structure(path: Path, src: str) -> None:
-    """Refuse a file that is not ULog or that ends inside a message (pyulog drops that one silently)."""
+def _check_structure(path: Path, src: str, recover: bool = False) -> str | None:
+    """Refuse a file that is not ULog or that ends inside a message (pyulog drops that one silently).
+
+    With ``recover``, a file cut inside its last message is accepted (pyulog reads every message
+    before the cut); the returned note says where the cut is and how many bytes are lost.
+    """
     try:
         data = path.read_bytes()
     except OSError as e:
@@ -156,11 +160,17 @@ def _check_structure(path: Path, src: str) -> None:
         start = pos
         pos += 3 + data[pos] + (data[pos + 1] << 8)
     if pos != size:
+        cut = pos if pos < size else start
+        if recover:
+            return (f"damaged log (--recover): the file ends at byte {size} inside the message that starts "
+                    f"at byte {cut} (truncated); read every message before it, {size - cut} byte(s) lost")
         raise InputError(f"the file ends at byte {size} inside the message that starts at byte "
-                         f"{pos if pos < size else start} (truncated)", source=src)
+                         f"{cut} (truncated; --recover reads every message before it)", source=src)
+    return None
 
 
-def load_ulog(path: Path, topics: Sequence[str] | None = None) -> Any:
+def load_ulog(path: Path, topics: Sequence[str] | None = None, *, recover: bool = False,
+              notes: list[str] | None = None) -> Any:
     """Parse a ULog with pyulog, turning every failure into an InputError.
 
     Parameters
@@ -169,6 +179,11 @@ def load_ulog(path: Path, topics: Sequence[str] | None = None) -> Any:
         The ULog file.
     topics : sequence of str, optional
         Load only these message names (None: all).
+    recover : bool
+        Read a file cut inside its last message (every message before the cut), or one whose
+        damaged messages pyulog had to skip, instead of raising; a note says so.
+    notes : list of str, optional
+        Where the notes of ``recover`` go.
 
     Returns
     -------
@@ -186,7 +201,7 @@ def load_ulog(path: Path, topics: Sequence[str] | None = None) -> Any:
 
     path = Path(path)
     src = str(path)
-    _check_structure(path, src)
+    said_cut = _check_structure(path, src, recover)
     sink = io.StringIO()
     try:
         with contextlib.redirect_stdout(sink):  # pyulog prints its warnings
@@ -198,8 +213,13 @@ def load_ulog(path: Path, topics: Sequence[str] | None = None) -> Any:
         raise InputError(f"pyulog cannot parse it (damaged?): {type(e).__name__}: {e}", source=src) from None
     if ulog.file_corruption:
         said = " ".join(line.strip() for line in sink.getvalue().splitlines()[:1])
-        raise InputError("the file is damaged: pyulog had to skip messages it could not parse"
-                         + (f" ({said})" if said else ""), source=src)
+        text = "pyulog had to skip messages it could not parse" + (f" ({said})" if said else "")
+        if not recover:
+            raise InputError(f"the file is damaged: {text}; --recover reads the rest", source=src)
+        if notes is not None:
+            notes.append(f"damaged log (--recover): {text}")
+    if said_cut is not None and notes is not None:
+        notes.append(said_cut)
     for d in ulog.data_list:
         if "timestamp" not in d.data or d.data["timestamp"].dtype != np.uint64:
             raise InputError(f"topic {topic_label(d.name, d.multi_id)} has no uint64 timestamp field, which "
@@ -312,7 +332,8 @@ def _columns(dataset: Any, sel: UlogSelector, transform: Transform | None, src: 
 # read_ulog_signals
 
 
-def read_ulog_signals(path: Path, specs: Sequence[SignalSpec], *, skip_bad: bool = False) -> LogSignals:
+def read_ulog_signals(path: Path, specs: Sequence[SignalSpec], *, skip_bad: bool = False,
+                      recover: bool = False) -> LogSignals:
     """Read the signals named by ``specs`` from a ULog file.
 
     Parameters
@@ -325,6 +346,8 @@ def read_ulog_signals(path: Path, specs: Sequence[SignalSpec], *, skip_bad: bool
     skip_bad : bool
         Drop messages whose selected value is not finite (PX4 writes NaN for what is not in use)
         instead of raising; a note counts them.
+    recover : bool
+        Read the intact part of a truncated or damaged file (see :func:`load_ulog`).
 
     Returns
     -------
@@ -350,17 +373,17 @@ def read_ulog_signals(path: Path, specs: Sequence[SignalSpec], *, skip_bad: bool
             sels.append(parse_ulog_selector(s.selector))
         except SelectorError as e:
             raise e.at(source=src) from None
-    ulog = load_ulog(path, sorted({sel.topic for sel in sels}))
+    notes: list[str] = []
+    ulog = load_ulog(path, sorted({sel.topic for sel in sels}), recover=recover, notes=notes)
     all_topics_cache: list[str] = []
 
     def all_topics() -> list[str]:
         if not all_topics_cache:
-            full = load_ulog(path)
+            full = load_ulog(path, recover=recover)
             all_topics_cache.extend(sorted({topic_label(d.name, d.multi_id) for d in full.data_list}))
         return all_topics_cache
 
     start_us = int(ulog.start_timestamp)
-    notes: list[str] = []
     signals = []
     for s, sel in zip(specs, sels, strict=True):
         d = _dataset(ulog, sel, src, all_topics)
@@ -445,13 +468,15 @@ def _info_value(v: Any) -> Any:
     return v
 
 
-def ulog_info(path: Path) -> dict:
+def ulog_info(path: Path, *, recover: bool = False) -> dict:
     """Describe a ULog: its topics (and instances) with counts, rates, spans and numeric selectors.
 
     Parameters
     ----------
     path : Path
         The ``.ulg`` file.
+    recover : bool
+        Describe the intact part of a truncated or damaged file; ``recovery`` says what was lost.
 
     Returns
     -------
@@ -473,7 +498,8 @@ def ulog_info(path: Path) -> dict:
         If the file is not a readable ULog.
     """
     path = Path(path)
-    ulog = load_ulog(path)
+    recovery: list[str] = []
+    ulog = load_ulog(path, recover=recover, notes=recovery)
     channels = []
     n_msgs = 0
     t_max = int(ulog.start_timestamp)
@@ -527,4 +553,6 @@ def ulog_info(path: Path) -> dict:
         "parameter_count": len(ulog.initial_parameters),
         "logged_message_count": len(ulog.logged_messages),
         "dropouts": {"count": len(drop), "total_s": sum(drop) / 1e3},
+        "recovery": {"note": " ".join(n.removeprefix("damaged log (--recover): ") for n in recovery)}
+        if recovery else None,
     }
