@@ -76,6 +76,7 @@ _MISSING = object()
 _MAGIC = b"\x89MCAP0\r\n"
 _MAX_CHUNK = 4 << 30  # uncompressed bytes of one chunk (mcap's own default record size limit)
 _INFO_DECODE = 20
+_INFO_BYTES = 256 << 10  # at most this much of a channel's messages is kept to list its fields (images)
 _INFO_MAX_ARRAY = 16
 
 
@@ -1219,6 +1220,7 @@ class _ChannelStats:
     last: int | None = None
     times: array = field(default_factory=lambda: array("Q"))  # log times are uint64
     samples: list[bytes] = field(default_factory=list)
+    sample_bytes: int = 0
 
 
 def _median_rate(times: array) -> float | None:
@@ -1316,8 +1318,9 @@ def mcap_info(path: Path, *, recover: bool = False) -> dict:
                     st = stats[ch_id] = _ChannelStats()
                 st.count += 1
                 st.times.append(lt)
-                if len(st.samples) < _INFO_DECODE:
+                if len(st.samples) < _INFO_DECODE and (not st.samples or st.sample_bytes < _INFO_BYTES):
                     st.samples.append(bytes(buf[a + MESSAGE_DATA_OFFSET : b]))
+                    st.sample_bytes += b - a - MESSAGE_DATA_OFFSET
                 continue
             rec = ev[1]
             if type(rec) is Header:
