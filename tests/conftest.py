@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import subprocess
 import sys
 from pathlib import Path
+from types import ModuleType
 
 import pytest
 
@@ -22,6 +24,30 @@ def run_cli(*args: str, cwd: Path | None = None, check: bool = False) -> subproc
     if check and proc.returncode != 0:
         raise AssertionError(f"exit {proc.returncode}\nstdout:\n{proc.stdout}\nstderr:\n{proc.stderr}")
     return proc
+
+
+def cli_in_process(capsys: pytest.CaptureFixture, *args: str) -> tuple[int, str, str]:
+    """Run the CLI's ``main(ARGS)`` in this process; return (exit status, stdout, stderr)."""
+    from mcs_replay.cli.app import main
+
+    try:
+        main(list(args))
+        code = 0
+    except SystemExit as e:
+        code = int(e.code or 0)
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def load_sample_generator() -> ModuleType:
+    """Import ``samples/generate_samples.py`` (the seeded script that makes the synthetic samples)."""
+    mod = sys.modules.get("generate_samples")
+    if mod is None:
+        spec = importlib.util.spec_from_file_location("generate_samples", SAMPLES / "generate_samples.py")
+        mod = importlib.util.module_from_spec(spec)
+        sys.modules["generate_samples"] = mod
+        spec.loader.exec_module(mod)
+    return mod
 
 
 @pytest.fixture

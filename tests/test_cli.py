@@ -14,23 +14,14 @@ from mcap.stream_reader import StreamReader
 from mcap.writer import Writer
 
 from mcs_replay import __version__
-from mcs_replay.cli import main
 
-from .conftest import SAMPLES, run_cli
+from .conftest import SAMPLES, cli_in_process, run_cli
 
 JOY = SAMPLES / "joystick_session.mcap"
 HELI = SAMPLES / "helicopter_telemetry.csv"
 
 
-def cli(capsys, *args: str) -> tuple[int, str, str]:
-    """Run the CLI in-process; return (exit status, stdout, stderr)."""
-    try:
-        main(list(args))
-        code = 0
-    except SystemExit as e:
-        code = int(e.code or 0)
-    out, err = capsys.readouterr()
-    return code, out, err
+cli = cli_in_process
 
 
 def assert_one_line_error(code: int, err: str, *fragments: str) -> None:

@@ -24,7 +24,6 @@ from mcap.records import Channel, Chunk, DataEnd, Footer, Header, Metadata, Sche
 from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import CompressionType, Writer
 
-from mcs_replay.cli import main
 from mcs_replay.exceptions import InputError
 from mcs_replay.io.mcap_reader import (
     MESSAGE_DATA_OFFSET,
@@ -36,7 +35,7 @@ from mcs_replay.io.mcap_reader import (
 )
 from mcs_replay.signals import parse_signal_spec
 
-from .conftest import CONFORMANCE, requires_shared
+from .conftest import CONFORMANCE, cli_in_process, requires_shared
 
 T0 = 1_700_000_000_000_000_000
 MAGIC = b"\x89MCAP0\r\n"
@@ -391,14 +390,7 @@ def test_unlocatable_damage_is_an_error_even_with_recover(tmp_path: Path) -> Non
 # through the library's readers, the writer and the command line
 
 
-def cli(capsys, *args: str) -> tuple[int, str, str]:
-    try:
-        main(list(args))
-        code = 0
-    except SystemExit as e:
-        code = int(e.code or 0)
-    out, err = capsys.readouterr()
-    return code, out, err
+cli = cli_in_process
 
 
 @pytest.fixture

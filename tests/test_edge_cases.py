@@ -19,7 +19,6 @@ import pandas as pd
 import pytest
 from mcap.writer import Writer
 
-from mcs_replay.cli import main
 from mcs_replay.exceptions import InputError, McsReplayWarning
 from mcs_replay.filters import FILTERS
 from mcs_replay.io.readers import read_signals
@@ -28,21 +27,14 @@ from mcs_replay.run import FilterJob, pair_signals, run_filter_job
 from mcs_replay.signals import Signal, SignalPair, parse_signal_spec
 from mcs_replay.spec import parse_filter_specs
 
-from .conftest import CONFORMANCE, requires_shared
+from .conftest import CONFORMANCE, cli_in_process, requires_shared
 
 T0 = 1_700_000_000_000_000_000
 MS10 = 10_000_000
 ALL_FILTERS = list(FILTERS)
 
 
-def cli(capsys, *args: str) -> tuple[int, str, str]:
-    try:
-        main(list(args))
-        code = 0
-    except SystemExit as e:
-        code = int(e.code or 0)
-    out, err = capsys.readouterr()
-    return code, out, err
+cli = cli_in_process
 
 
 def one_error_line(code: int, err: str, *words: str) -> str:

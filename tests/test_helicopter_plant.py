@@ -4,10 +4,8 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
-import importlib.util
 import json
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -27,19 +25,9 @@ from mcs_replay.plants.helicopter import (
     simulate_open_loop,
 )
 
-ROOT = Path(__file__).resolve().parents[1]
-SAMPLES = ROOT / "samples"
+from .conftest import SAMPLES, load_sample_generator
 
-
-def _load_generator():
-    spec = importlib.util.spec_from_file_location("generate_samples", SAMPLES / "generate_samples.py")
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules.setdefault("generate_samples", mod)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-gen = _load_generator()
+gen = load_sample_generator()
 P = HelicopterParams()
 
 

@@ -253,21 +253,16 @@ def test_cli_info_filter_and_replay(log: Path, tmp_path: Path) -> None:
 
 
 def test_protobuf_sample_is_the_json_session_as_foxglove_messages(tmp_path: Path) -> None:
-    import importlib.util
-    import sys
-
     from mcs_replay.io.readers import log_info
 
-    from .conftest import SAMPLES
+    from .conftest import SAMPLES, load_sample_generator
 
     sample = SAMPLES / "attitude_session_protobuf.mcap"
     assert sample.stat().st_size < 1_000_000
-    spec = importlib.util.spec_from_file_location("generate_samples", SAMPLES / "generate_samples.py")
-    gen = importlib.util.module_from_spec(spec)
-    sys.modules.setdefault("generate_samples", gen)
-    spec.loader.exec_module(gen)
-    pb = read(sample, "roll(/attitude_setpoint.pose.orientation)", "pitch(/attitude_setpoint.pose.orientation)",
-              "roll(/attitude.pose.orientation)", "yaw(/attitude.pose.orientation)",
+    gen = load_sample_generator()
+    pb = read(sample, "roll(/attitude_setpoint.pose.orientation)",
+              "pitch(/attitude_setpoint.pose.orientation)", "roll(/attitude.pose.orientation)",
+              "yaw(/attitude.pose.orientation)",
               time_source=TimeSource.HEADER)
     js = read(SAMPLES / "joystick_session.mcap", "/joy.axes[0]", "/joy.axes[1]", "/attitude.roll",
               "/attitude.yaw")

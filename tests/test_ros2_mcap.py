@@ -9,10 +9,8 @@ what the tool wrote. Real rosbag2 files come from ``../shared/data/real/mcap``.
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -28,18 +26,9 @@ from mcs_replay.io.mcap_reader import mcap_info, read_mcap_signals
 from mcs_replay.io.readers import read_signals
 from mcs_replay.signals import parse_signal_spec
 
-from .conftest import SAMPLES, SHARED, requires_shared, run_cli
+from .conftest import SAMPLES, SHARED, load_sample_generator, requires_shared, run_cli
 
-
-def _load_generator():
-    spec = importlib.util.spec_from_file_location("generate_samples", SAMPLES / "generate_samples.py")
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules.setdefault("generate_samples", mod)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-gen = _load_generator()
+gen = load_sample_generator()
 REAL = SHARED / "data" / "real" / "mcap"
 TURTLE = REAL / "plotjuggler_turtlesim_example.mcap"
 SERVICES = REAL / "bag_with_topics_and_service_events.mcap"
