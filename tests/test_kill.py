@@ -87,12 +87,21 @@ def test_killed_while_writing(big_input: Path, tmp_path: Path, previous: bytes, 
                               with_previous: bool) -> None:
     in_sha = _sha(big_input)
     dest = tmp_path / "big.mcap"
-    if with_previous:
-        dest.write_bytes(previous)
-    proc = _start_and_wait_for_temp(_filter_cmd(big_input, dest.name), tmp_path, dest.name)
-    time.sleep(0.2)  # well inside the write
-    proc.send_signal(sig)
-    _out, err = proc.communicate(timeout=120)
+    for _attempt in range(4):
+        if with_previous:
+            dest.write_bytes(previous)
+        elif dest.exists():
+            dest.unlink()
+        proc = _start_and_wait_for_temp(_filter_cmd(big_input, dest.name), tmp_path, dest.name)
+        time.sleep(0.02)  # inside the write (the temporary file appears as writing begins)
+        proc.send_signal(sig)
+        _out, err = proc.communicate(timeout=120)
+        if proc.returncode != 0:
+            break
+        # the write finished before the signal arrived (an idle, fast machine): not the case under
+        # test; try again, catching it earlier
+    else:
+        pytest.fail("the write finished before the signal four times: make the input bigger")
     # the destination: the previous complete file, byte for byte, or nothing
     if with_previous:
         assert dest.read_bytes() == previous
