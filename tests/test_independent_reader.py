@@ -152,18 +152,30 @@ def test_samples_through_the_cli(tmp_path: Path) -> None:
                         "--end", "40"],
         "heli.mcap": ["samples/helicopter_telemetry.csv", "-s", "setpoint", "-m", "angle", "-f", "mcs:h=0.05",
                       "-f", "fd"],
+        "ros2.mcap": ["samples/joystick_session_ros2.mcap", "-s", "roll=/joy.axes[0]*0.5", "-m",
+                      "roll=roll(/pose.pose.orientation)", "-f", "mcs:ratio=0.06"],
+        "protobuf.mcap": ["samples/attitude_session_protobuf.mcap", "-s",
+                          "yaw=yaw(/attitude_setpoint.pose.orientation)", "-f", "mcs:ratio=0.06"],
+        "ulog.mcap": ["samples/px4_manual_flight.ulg", "-s", "vehicle_rates_setpoint.roll", "-m",
+                      "vehicle_angular_velocity.xyz[0]", "-f", "mcs:ratio=0.06"],
     }
+    sources = {"joy.mcap": "joystick_session.mcap", "window.mcap": "joystick_session.mcap",
+               "ros2.mcap": "joystick_session_ros2.mcap", "protobuf.mcap": "attitude_session_protobuf.mcap"}
     for out, args in runs.items():
         run_cli("filter", *args, "-o", out, cwd=tmp_path, check=True)
-    paths = [tmp_path / o for o in runs] + [tmp_path / "samples" / "joystick_session.mcap"]
-    ts = ts_read(paths)
-    inp = assert_agree(paths[-1], ts[str(paths[-1])])
-    for p in paths[:-1]:
+    inputs = sorted({tmp_path / "samples" / n for n in sources.values()})
+    paths = [tmp_path / o for o in runs]
+    ts = ts_read(paths + inputs)
+    inp = {p.name: assert_agree(p, ts[str(p)]) for p in inputs}
+    for p in paths:
         got = assert_agree(p, ts[str(p)])
         new = [m for m in got["messages"] if m[0].startswith("/mcs_replay/")]
         assert new, p
-        if p.name != "heli.mcap":  # the input's messages are all there, in the same order, unchanged
-            assert [m for m in got["messages"] if not m[0].startswith("/mcs_replay/")] == inp["messages"]
+        if p.name in sources:  # the input's messages are all there, in the same order, unchanged
+            assert [m for m in got["messages"] if not m[0].startswith("/mcs_replay/")] == \
+                inp[sources[p.name]]["messages"]
+        elif p.name == "ulog.mcap":  # the flight's topics as JSON channels beside ours
+            assert any(m[0] == "vehicle_rates_setpoint" for m in got["messages"])
     # the new channels: one per run, each with one message per tick
     joy = py_read(tmp_path / "joy.mcap")
     counts: dict[str, int] = {}
