@@ -28,7 +28,7 @@ from mcs_replay.plants.quadrotor import (
     rk4_step,
     simulate_open_loop,
 )
-from mcs_replay.sim import CompareMode, Noise, Run
+from mcs_replay.sim import CompareMode, Noise, Run, quadrotor_loop
 from mcs_replay.sim.quadrotor_loop import (
     SIGNALS,
     SetpointMode,
@@ -307,6 +307,35 @@ def test_batch_of_n_equals_n_single_runs():
         for name, values in batch.signals.items():
             np.testing.assert_array_equal(values[b], one.signals[name][0], err_msg=f"{run.label}: {name}")
         assert batch.diverged_at[b] == one.diverged_at[0]
+
+
+def test_result_does_not_depend_on_the_thread_count():
+    # 12 runs: several chunks per thread, taken in whatever order the threads come free
+    n = 200
+    runs = [Run(f"r{b}", r.filter, {**r.gains, "kp_att": 20.0 + b}, r.outer_filter)
+            for b, r in enumerate(_runs() * 3)]
+    kw = {"noise": Noise(0.02, 3.0, 5), "mode": CompareMode.PAPER,
+          "signals": ["x", "roll", "u2", "saturated"]}
+    serial = simulate_quadrotor(_position_steps(n), H0, runs, threads=1, **kw)
+    for threads in (2, 3, 12, 50):
+        _assert_batches_equal(serial, simulate_quadrotor(_position_steps(n), H0, runs, threads=threads, **kw))
+
+
+def test_default_thread_count_is_numbas():
+    from numba import config
+
+    assert quadrotor_loop._workers(None, 1000) == config.NUMBA_NUM_THREADS
+    assert quadrotor_loop._workers(None, 1) == 1
+
+
+def test_kernel_equals_reference_when_a_step_turns_an_angle_far():
+    # 150 rad/s of yaw, 60 of roll, one substep: an RK4 stage turns them by up to 1.5 rad, far more
+    # than the angle-addition formula takes (1/64 rad; its Taylor series would be off by ~1e-4 there),
+    # so the kernel falls back to libm
+    kw = {"initial_state": {"yaw_rate": 150.0, "roll_rate": 60.0, "pitch_rate": -3.0}, "substeps": 1}
+    fast = simulate_quadrotor(_position_steps(60), H0, _runs(), **kw)
+    ref = simulate_quadrotor_reference(_position_steps(60), H0, _runs(), **kw)
+    _assert_batches_equal(fast, ref, rtol=1e-9)
 
 
 def test_same_noise_for_every_run_and_seeded():

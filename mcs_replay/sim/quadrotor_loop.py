@@ -62,7 +62,6 @@ from __future__ import annotations
 
 import itertools
 import math
-import os
 import threading
 from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass
@@ -417,6 +416,8 @@ _ADD_MAX = 1.0 / 64.0
 """rad: the kernel's RK4 stages take cos/sin of an angle by the angle-addition formula up to this turn."""
 _T2, _T3, _T4, _T5, _T6, _T7 = (1.0 / math.factorial(k) for k in range(2, 8))
 
+_CHUNKS_PER_THREAD = 4
+
 _COMPILE_LOCK = threading.Lock()
 _compiled = False
 
@@ -433,7 +434,9 @@ def _compile_once(args: tuple, slot: np.ndarray, out: np.ndarray, diverged_at: n
 
 def _workers(threads: int | None, nb: int) -> int:
     if threads is None:
-        threads = os.cpu_count() or 1
+        from numba import config  # numba's default: one per CPU, or NUMBA_NUM_THREADS
+
+        threads = config.NUMBA_NUM_THREADS
     if isinstance(threads, bool) or int(threads) != threads or int(threads) < 1:
         raise InputError(f"threads must be an integer >= 1, got {threads!r}", where="threads")
     return max(1, min(int(threads), nb))
@@ -499,7 +502,8 @@ def simulate_quadrotor(setpoints: Mapping[str, np.ndarray], h0: float, runs: Seq
         Shape (n,), int64: the ticks' times, ns, for the result; default ``round(k h0 1e9)``.
     threads : int, optional
         Threads the batch is split over (runs are independent, so the result does
-        not depend on it); default one per CPU, at most one per run.
+        not depend on it); default numba's (one per CPU, or ``NUMBA_NUM_THREADS``), at
+        most one per run.
     signals : collection of str, optional
         Record only these of :data:`SIGNALS` (a sweep scoring 100 runs needs 3
         of the 45: the memory written per tick, not the arithmetic, then
@@ -556,7 +560,10 @@ def simulate_quadrotor(setpoints: Mapping[str, np.ndarray], h0: float, runs: Seq
     else:
         from concurrent.futures import ThreadPoolExecutor
 
-        bounds = np.linspace(0, nb, workers + 1).round().astype(np.int64)
+        # a few chunks per thread, taken as threads come free: a thread the OS holds back (a shared
+        # machine) or a chunk of runs that diverge early does not leave the others waiting
+        chunks = min(nb, _CHUNKS_PER_THREAD * workers)
+        bounds = np.linspace(0, nb, chunks + 1).round().astype(np.int64)
         with ThreadPoolExecutor(max_workers=workers) as pool:
             jobs = [pool.submit(_quad_kernel, *args, slot, int(lo), int(hi), out, diverged_at)
                     for lo, hi in itertools.pairwise(bounds)]
