@@ -201,6 +201,17 @@ def test_batch_of_n_equals_n_single_runs():
             assert single.diverged_at[0] == batch.diverged_at[b]
 
 
+def test_result_does_not_depend_on_the_thread_count():
+    runs = [run(f"mcs:ratio={r:.3f}", f"m{i}") for i, r in enumerate(np.linspace(0.01, 0.3, 9))] + list(MIXED)
+    noise = Noise(sensor=1.0 / ADC_MAX, process=0.01, seed=4)
+    serial = simulate_helicopter(STEPS, H0, runs, mode="paper", noise=noise, threads=1)
+    for threads in (2, 3, 50):
+        threaded = simulate_helicopter(STEPS, H0, runs, mode="paper", noise=noise, threads=threads)
+        np.testing.assert_array_equal(serial.diverged_at, threaded.diverged_at)
+        for name, v in serial.signals.items():
+            np.testing.assert_array_equal(v, threaded.signals[name], err_msg=f"{threads} threads: {name}")
+
+
 # --- the paper's experiments ----------------------------------------------------------------------
 
 @pytest.fixture(scope="module")
@@ -388,6 +399,8 @@ def test_a_non_finite_state_marks_divergence_and_nans_from_there():
     ({"initial_reading": math.nan}, "initial_reading"),
     ({"runs": []}, "runs"),
     ({"noise": Noise(sensor=-1.0)}, "noise"),
+    ({"threads": 0}, "threads"),
+    ({"threads": 1.5}, "threads"),
 ])
 def test_bad_input_is_refused(kwargs, where):
     args = {"setpoint": STEPS[:10], "h0": H0, "runs": paper_runs()}

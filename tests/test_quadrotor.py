@@ -28,7 +28,7 @@ from mcs_replay.plants.quadrotor import (
     rk4_step,
     simulate_open_loop,
 )
-from mcs_replay.sim import CompareMode, Noise, Run, quadrotor_loop
+from mcs_replay.sim import CompareMode, Noise, Run, run_threads
 from mcs_replay.sim.quadrotor_loop import (
     SIGNALS,
     SetpointMode,
@@ -324,8 +324,9 @@ def test_result_does_not_depend_on_the_thread_count():
 def test_default_thread_count_is_numbas():
     from numba import config
 
-    assert quadrotor_loop._workers(None, 1000) == config.NUMBA_NUM_THREADS
-    assert quadrotor_loop._workers(None, 1) == 1
+    assert run_threads(None, 1000) == config.NUMBA_NUM_THREADS
+    assert run_threads(None, 1) == 1
+    assert run_threads(3, 2) == 2
 
 
 def test_kernel_equals_reference_when_a_step_turns_an_angle_far():

@@ -9,8 +9,9 @@ file format, Rerun or the CLI.
 
 from __future__ import annotations
 
+import itertools
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from enum import StrEnum
 
@@ -19,7 +20,7 @@ import numpy as np
 from ..exceptions import InputError
 from ..spec import FilterSpec
 
-__all__ = ["CompareMode", "Noise", "Run", "SimBatch", "check_loop_arguments"]
+__all__ = ["CompareMode", "Noise", "Run", "SimBatch", "check_loop_arguments", "run_threads", "share_runs"]
 
 
 class CompareMode(StrEnum):
@@ -189,3 +190,68 @@ def check_loop_arguments(n: int, h0: float, runs: Sequence[Run], *, substeps: in
         if t.shape != (n,):
             raise InputError(f"t_ns must have the setpoints' shape ({n},), got {t.shape}", where="t_ns")
     return h0, int(substeps), mode, runs, t
+
+
+CHUNKS_PER_THREAD = 4
+"""A batch shared among threads is cut in this many chunks of runs per thread."""
+
+
+def run_threads(threads: int | None, nb: int) -> int:
+    """The number of threads a batch of ``nb`` runs is shared among.
+
+    Parameters
+    ----------
+    threads : int or None
+        The number asked for, >= 1; None: numba's default (one per CPU, or ``NUMBA_NUM_THREADS``).
+    nb : int
+        The number of runs.
+
+    Returns
+    -------
+    int
+        ``threads``, at most ``nb``, at least 1.
+
+    Raises
+    ------
+    InputError
+        If ``threads`` is not an integer >= 1.
+    """
+    if threads is None:
+        from numba import config
+
+        threads = config.NUMBA_NUM_THREADS
+    if isinstance(threads, bool) or int(threads) != threads or int(threads) < 1:
+        raise InputError(f"threads must be an integer >= 1, got {threads!r}", where="threads")
+    return max(1, min(int(threads), nb))
+
+
+def share_runs(kernel: Callable[[int, int], None], nb: int, workers: int) -> None:
+    """Run ``kernel(lo, hi)`` over runs ``0 .. nb - 1``: at once, or in chunks shared among threads.
+
+    The runs of a batch are independent and a kernel writes only its runs' rows,
+    so the result does not depend on ``workers``. With more than one, the batch
+    is cut in :data:`CHUNKS_PER_THREAD` chunks per thread, taken as threads come
+    free: a thread the OS holds back (a shared machine) or a chunk of runs that
+    diverge early does not leave the others waiting. The kernel must release the
+    GIL (numba ``nogil``) and be compiled already.
+
+    Parameters
+    ----------
+    kernel : callable
+        ``kernel(lo, hi)`` computes runs ``lo`` to ``hi - 1``.
+    nb : int
+        The number of runs.
+    workers : int
+        Threads, from :func:`run_threads`.
+    """
+    if workers <= 1:
+        kernel(0, nb)
+        return
+    from concurrent.futures import ThreadPoolExecutor
+
+    chunks = min(nb, CHUNKS_PER_THREAD * workers)
+    bounds = [round(i * nb / chunks) for i in range(chunks + 1)]
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        jobs = [pool.submit(kernel, lo, hi) for lo, hi in itertools.pairwise(bounds) if hi > lo]
+        for job in jobs:
+            job.result()

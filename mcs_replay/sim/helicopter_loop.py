@@ -74,6 +74,7 @@ with the plant's and the PID's own functions, the specification.
 from __future__ import annotations
 
 import math
+import threading
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -106,7 +107,7 @@ from ..plants.helicopter import (
     rk4_step,
 )
 from ..spec import parse_filter_spec
-from . import CompareMode, Noise, Run, SimBatch, check_loop_arguments
+from . import CompareMode, Noise, Run, SimBatch, check_loop_arguments, run_threads, share_runs
 
 __all__ = [
     "SIGNALS",
@@ -302,8 +303,11 @@ def simulate_helicopter(setpoint: np.ndarray, h0: float, runs: Sequence[Run], *,
                         mode: CompareMode | str = CompareMode.FAIR,
                         noise: Noise = Noise(),  # noqa: B008 - frozen
                         initial_reading: float | None = None, substeps: int = 5,
-                        t_ns: np.ndarray | None = None) -> SimBatch:
+                        t_ns: np.ndarray | None = None, threads: int | None = None) -> SimBatch:
     """Run a batch of closed loops of the helicopter over the same setpoints (compiled kernel).
+
+    The runs of a batch are independent: they are shared out among ``threads``
+    threads (the kernel releases the GIL), with the same result whatever the number.
 
     Parameters
     ----------
@@ -332,6 +336,9 @@ def simulate_helicopter(setpoint: np.ndarray, h0: float, runs: Sequence[Run], *,
     t_ns : numpy.ndarray, optional
         Shape (n,), int64: the ticks' times, ns, for the result; default
         ``round(k h0 1e9)``.
+    threads : int, optional
+        Threads the batch is shared among (the result does not depend on it);
+        default numba's (one per CPU, or ``NUMBA_NUM_THREADS``), at most one per run.
 
     Returns
     -------
@@ -344,14 +351,15 @@ def simulate_helicopter(setpoint: np.ndarray, h0: float, runs: Sequence[Run], *,
     ------
     InputError
         If the setpoint is not a 1-D array of finite values in [0, 1], ``h0``,
-        ``substeps``, ``mode``, the noise or the initial reading is invalid, or
-        there are no runs.
+        ``substeps``, ``mode``, the noise, the initial reading or ``threads`` is
+        invalid, or there are no runs.
     FilterParameterError
         If a run's gain key is unknown (named, with the valid ones), a gain is
         not finite, or its filter's parameters are invalid or it has no linear
         form; the error names the run.
     """
     s = _prepare(setpoint, h0, runs, params, mode, noise, initial_reading, substeps, t_ns)
+    workers = run_threads(threads, len(s.runs))
     nb, n, m = len(s.runs), s.x.shape[0], _MAX_ORDER
     A = np.zeros((nb, m, m))
     Bv = np.zeros((nb, m))
@@ -376,8 +384,10 @@ def simulate_helicopter(setpoint: np.ndarray, h0: float, runs: Sequence[Run], *,
                      float(ADC_MAX)])
     out = np.full((len(_NAMES), nb, n), np.nan)
     diverged_at = np.full(nb, -1, dtype=np.int64)
-    _loop_kernel(s.x, s.sensor, s.process, s.h0, s.substeps, s.state0, s.q0, A, Bv, C, D, s0, y0,
-                 reads_first, gains, s.error_derivative, s.tau, plant, ctrl, out, diverged_at)
+    args = (s.x, s.sensor, s.process, s.h0, s.substeps, s.state0, s.q0, A, Bv, C, D, s0, y0,
+            reads_first, gains, s.error_derivative, s.tau, plant, ctrl, out, diverged_at)
+    _loop_kernel(*args, 0, 0)  # compile or load it before any thread calls it
+    share_runs(lambda lo, hi: _loop_kernel(*args, lo, hi), nb, workers)
     return _batch(s, out, diverged_at)
 
 
@@ -471,7 +481,8 @@ def simulate_helicopter_reference(setpoint: np.ndarray, h0: float, runs: Sequenc
 
 
 def _loop_kernel_py(x, sensor, process, h0, substeps, state0, q0, A, Bv, C, D, s0, y0, reads_first,
-                    gains, error_derivative, tau_d, plant, ctrl, out, diverged_at):  # pragma: no cover
+                    gains, error_derivative, tau_d, plant, ctrl, out, diverged_at, b_lo,
+                    b_hi):  # pragma: no cover
     # The compiled closed loop: the arithmetic of simulate_helicopter_reference, in its order, except
     # that the plant's cos and tanh are evaluated by a Taylor polynomial and by exp, and its divisions
     # by J, tau_m and omega_c by multiplications with the reciprocals (a few ulp each; tested to 1e-9).
@@ -490,7 +501,7 @@ def _loop_kernel_py(x, sensor, process, h0, substeps, state0, q0, A, Bv, C, D, s
     sixth = dt / 6.0
     fs = np.empty(m)
     fn = np.empty(m)
-    for b in range(A.shape[0]):
+    for b in range(b_lo, b_hi):
         kp, ki, kd = gains[b, 0], gains[b, 1], gains[b, 2]
         err_mode = error_derivative[b]
         tau = tau_d[b]
@@ -596,11 +607,14 @@ _COS_TAYLOR = np.array([(-1.0) ** k / math.factorial(2 * k) for k in range(11)])
 _C22 = -1.0 / math.factorial(22)
 
 _COMPILED: list = []
+_COMPILE_LOCK = threading.Lock()
 
 
 def _loop_kernel(*args: object) -> None:
     if not _COMPILED:
-        from numba import njit
+        with _COMPILE_LOCK:  # compiled (or loaded) once, whatever the threads calling
+            if not _COMPILED:
+                from numba import njit
 
-        _COMPILED.append(njit(cache=True, nogil=True)(_loop_kernel_py))
+                _COMPILED.append(njit(cache=True, nogil=True)(_loop_kernel_py))
     _COMPILED[0](*args)

@@ -60,7 +60,6 @@ with the plant's and the controller's own functions, the specification.
 
 from __future__ import annotations
 
-import itertools
 import math
 import threading
 from collections.abc import Collection, Mapping, Sequence
@@ -87,7 +86,7 @@ from ..filters import FILTERS, LinearForm
 from ..filters._jit import jit_kernel
 from ..plants.quadrotor import STATE_INDEX, STATE_NAMES, QuadrotorParams, hover_state, rk4_step
 from ..spec import FilterSpec
-from . import CompareMode, Noise, Run, SimBatch, check_loop_arguments
+from . import CompareMode, Noise, Run, SimBatch, check_loop_arguments, run_threads, share_runs
 
 __all__ = [
     "AXES",
@@ -416,8 +415,6 @@ _ADD_MAX = 1.0 / 64.0
 """rad: the kernel's RK4 stages take cos/sin of an angle by the angle-addition formula up to this turn."""
 _T2, _T3, _T4, _T5, _T6, _T7 = (1.0 / math.factorial(k) for k in range(2, 8))
 
-_CHUNKS_PER_THREAD = 4
-
 _COMPILE_LOCK = threading.Lock()
 _compiled = False
 
@@ -430,16 +427,6 @@ def _compile_once(args: tuple, slot: np.ndarray, out: np.ndarray, diverged_at: n
             if not _compiled:
                 _quad_kernel(*args, slot, 0, 0, out, diverged_at)
                 _compiled = True
-
-
-def _workers(threads: int | None, nb: int) -> int:
-    if threads is None:
-        from numba import config  # numba's default: one per CPU, or NUMBA_NUM_THREADS
-
-        threads = config.NUMBA_NUM_THREADS
-    if isinstance(threads, bool) or int(threads) != threads or int(threads) < 1:
-        raise InputError(f"threads must be an integer >= 1, got {threads!r}", where="threads")
-    return max(1, min(int(threads), nb))
 
 
 def _diverged(s: np.ndarray) -> bool:
@@ -528,7 +515,7 @@ def simulate_quadrotor(setpoints: Mapping[str, np.ndarray], h0: float, runs: Seq
         form; the error names the run.
     """
     s = _prepare(setpoints, h0, runs, setpoint_mode, params, mode, noise, initial_state, substeps, t_ns)
-    workers = _workers(threads, len(s.runs))
+    workers = run_threads(threads, len(s.runs))
     names, slot = _kept(signals)
     nb, n, m = len(s.runs), s.sp.shape[0], _MAX_ORDER
     arrays = []
@@ -555,20 +542,7 @@ def simulate_quadrotor(setpoints: Mapping[str, np.ndarray], h0: float, runs: Seq
             ai, bi, ci, di, s0i, y0i, rfi, ao, bo, co, do, s0o, y0o, rfo,
             s.tau_inner, s.tau_outer, s.sensor, s.process, MIN_TILT_COSINE, DIVERGE_DISTANCE, DIVERGE_FLOOR)
     _compile_once(args, slot, out, diverged_at)
-    if workers == 1:
-        _quad_kernel(*args, slot, 0, nb, out, diverged_at)
-    else:
-        from concurrent.futures import ThreadPoolExecutor
-
-        # a few chunks per thread, taken as threads come free: a thread the OS holds back (a shared
-        # machine) or a chunk of runs that diverge early does not leave the others waiting
-        chunks = min(nb, _CHUNKS_PER_THREAD * workers)
-        bounds = np.linspace(0, nb, chunks + 1).round().astype(np.int64)
-        with ThreadPoolExecutor(max_workers=workers) as pool:
-            jobs = [pool.submit(_quad_kernel, *args, slot, int(lo), int(hi), out, diverged_at)
-                    for lo, hi in itertools.pairwise(bounds)]
-            for job in jobs:
-                job.result()
+    share_runs(lambda lo, hi: _quad_kernel(*args, slot, lo, hi, out, diverged_at), nb, workers)
     return _batch(s, out, diverged_at, names)
 
 
