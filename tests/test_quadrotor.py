@@ -331,8 +331,8 @@ def test_default_thread_count_is_numbas():
 
 def test_kernel_equals_reference_when_a_step_turns_an_angle_far():
     # 150 rad/s of yaw, 60 of roll, one substep: an RK4 stage turns them by up to 1.5 rad, far more
-    # than the angle-addition formula takes (1/64 rad; its Taylor series would be off by ~1e-4 there),
-    # so the kernel falls back to libm
+    # than the angle-addition formula takes from its base angle (1/16 rad; its Taylor series would be
+    # off by ~1e-4 there), so the kernel takes a new base (libm's cos and sin) at nearly every stage
     kw = {"initial_state": {"yaw_rate": 150.0, "roll_rate": 60.0, "pitch_rate": -3.0}, "substeps": 1}
     fast = simulate_quadrotor(_position_steps(60), H0, _runs(), **kw)
     ref = simulate_quadrotor_reference(_position_steps(60), H0, _runs(), **kw)
