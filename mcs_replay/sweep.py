@@ -497,9 +497,13 @@ def _closed_loop_rows(task: _Task, plant: Any, sampled: _Sampled) -> list[dict[s
     names = [m.name for m in METRICS]
     rows = []
     # scored as replay.score_batch scores a run (the same closed_loop_metrics), without its step table
+    resolved: dict[tuple[Any, ...], str] = {}  # the resolved gains depend on these only; most runs share them
     for b, (s, run) in enumerate(zip(task.settings, runs, strict=True)):
         sig = batch.run(b)
-        gains = json.dumps(plant.gains(run), sort_keys=True)
+        key = (run.filter.name, tuple(run.gains.items()))
+        gains = resolved.get(key)
+        if gains is None:
+            gains = resolved[key] = json.dumps(plant.gains(run), sort_keys=True)
         for axis, x in sampled.setpoints.items():
             m = closed_loop_metrics(t_s, x, sig[plant.response(axis)], command=sig.get(plant.command(axis)),
                                     command_limits=plant.command_limits, saturated=sig.get("saturated"))

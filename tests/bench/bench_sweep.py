@@ -15,7 +15,10 @@ without an argument it runs both parts).
    after the other, measured in the same process after a warm-up, in rounds that
    alternate the two (so a change of the machine's load hits both): the ratio of
    the best times.
-   Target (issue 4): the sweep costs at most a fifth of the replays.
+   Target (issue 4): the sweep costs at most a fifth of the replays. The same
+   for the helicopter over the bundled telemetry (no target; for comparison).
+   The sweep's batch is shared among numba's default number of threads
+   (``NUMBA_NUM_THREADS``, one per CPU); a replay of one run uses one.
 """
 
 from __future__ import annotations
@@ -31,10 +34,12 @@ from mcs_replay.filters import FILTERS, mcs
 from mcs_replay.filters.batch import batch_stats
 from mcs_replay.replay import ReplayJob, run_replay_job
 from mcs_replay.signals import parse_signal_spec
+from mcs_replay.sim import run_threads
 from mcs_replay.sweep import SweepJob, run_sweep_job
 
 REPO = Path(__file__).resolve().parents[2]
 JOYSTICK = REPO / "samples" / "joystick_session.mcap"
+HELICOPTER = REPO / "samples" / "helicopter_telemetry.csv"
 N = 10**6
 H0 = 0.01
 ROUNDS = 3
@@ -70,13 +75,13 @@ def kernel() -> None:
               f"the mcs filter K times {t_single * per:5.2f} ns")
 
 
-def sweep_vs_replays() -> None:
-    ratios = np.linspace(0.01, 0.5, 100)
-    sp = [parse_signal_spec("roll=/joy.axes[0]*0.5")]
-    sweep_job = SweepJob(logs=[JOYSTICK], setpoints=sp, grids=["mcs:ratio=0.01:0.5:100"], plant="quadrotor",
-                         setpoint_mode="attitude", jobs=1)
-    replay_jobs = [ReplayJob(log=JOYSTICK, setpoints=sp, plant="quadrotor", setpoint_mode="attitude",
-                             runs=[f"mcs:ratio={float(r)!r}"]) for r in ratios]
+def _sweep_vs_replays(log: Path, sp: list, plant: str, setpoint_mode: str | None, grid: str,
+                      runs: list[str]) -> tuple[float, float, float, int]:
+    """Best times of one sweep and of the replays one by one (alternating rounds), one replay, ticks."""
+    sweep_job = SweepJob(logs=[log], setpoints=sp, grids=[grid], plant=plant, setpoint_mode=setpoint_mode,
+                         jobs=1)
+    replay_jobs = [ReplayJob(log=log, setpoints=sp, plant=plant, setpoint_mode=setpoint_mode, runs=[r])
+                   for r in runs]
     run_sweep_job(sweep_job)          # warm-up: compile or load every kernel, read the log once
     run_replay_job(replay_jobs[0])
     t_sweep = t_replays = float("inf")
@@ -84,12 +89,28 @@ def sweep_vs_replays() -> None:
         t_sweep = min(t_sweep, best_of(lambda: run_sweep_job(sweep_job), repeat=1))
         t_replays = min(t_replays, best_of(lambda: [run_replay_job(j) for j in replay_jobs], repeat=1))
     one = best_of(lambda: run_replay_job(replay_jobs[0]), repeat=3)
-    report = run_sweep_job(sweep_job)
-    ticks = report.logs[0]["n_ticks"]
+    ticks = run_sweep_job(sweep_job).logs[0]["n_ticks"]
+    return t_sweep, t_replays, one, ticks
+
+
+def sweep_vs_replays() -> None:
+    ratios = np.linspace(0.01, 0.5, 100)
+    runs = [f"mcs:ratio={float(r)!r}" for r in ratios]
+    print(f"CPUs: {os.cpu_count()}; the sweep's batch runs on {run_threads(None, 100)} threads "
+          "(numba's default, NUMBA_NUM_THREADS)")
+    t_sweep, t_replays, one, ticks = _sweep_vs_replays(
+        JOYSTICK, [parse_signal_spec("roll=/joy.axes[0]*0.5")], "quadrotor", "attitude",
+        "mcs:ratio=0.01:0.5:100", runs)
     print(f"quadrotor, attitude mode, {JOYSTICK.name} ({ticks} ticks at 100 Hz), 100 MCS settings:")
     print(f"  sweep (one batch): {t_sweep:6.2f} s")
     print(f"  100 replays one by one: {t_replays:6.2f} s  (one replay: {one * 1e3:.0f} ms)")
     print(f"  sweep / replays = {t_sweep / t_replays:.3f} (target <= 0.2)")
+    t_sweep, t_replays, one, ticks = _sweep_vs_replays(
+        HELICOPTER, [parse_signal_spec("setpoint")], "helicopter", None, "mcs:ratio=0.01:0.5:100", runs)
+    print(f"helicopter, {HELICOPTER.name} ({ticks} ticks at 200 Hz), 100 MCS settings:")
+    print(f"  sweep (one batch): {t_sweep:6.2f} s")
+    print(f"  100 replays one by one: {t_replays:6.2f} s  (one replay: {one * 1e3:.0f} ms)")
+    print(f"  sweep / replays = {t_sweep / t_replays:.3f}")
 
 
 def main() -> None:
