@@ -715,6 +715,7 @@ def _quad_kernel(position, sp, state0, phys, h0, substeps, gains,
     wmin, wmax, bt, dm, tm, grav = phys[6], phys[7], phys[8], phys[9], phys[10], phys[11]
     dt = h0 / substeps
     half_dt = 0.5 * dt
+    sixth_dt = dt / 6.0
     # the plant's divisions by the mass and inertias as multiplications (a few ulp each)
     inv_mass = 1.0 / mass
     gyro_x, gyro_y, gyro_z = (iy - iz) / ix, (iz - ix) / iy, (ix - iy) / iz
@@ -722,8 +723,6 @@ def _quad_kernel(position, sp, state0, phys, h0, substeps, gains,
     half_pi = 0.5 * math.pi
     nan = math.nan
     s = np.empty(16)
-    st = np.empty(16)
-    kk = np.empty((4, 16))
     ym = np.empty(12)
     gi = np.empty((3, 4))
     go = np.empty((3, 4))
@@ -741,11 +740,12 @@ def _quad_kernel(position, sp, state0, phys, h0, substeps, gains,
     base = np.empty(3)  # roll, pitch, yaw at which cbase, sbase were taken from libm
     cbase = np.empty(3)
     sbase = np.empty(3)
-    cang = np.empty(3)
-    sang = np.empty(3)
     nsig = slot.shape[0]
     nkeep = out.shape[0]
     rec = np.empty((n, nkeep))  # the run's kept signals, tick by tick
+    # a stage's derivatives k and their RK4 sums r, as scalars
+    k0 = k1 = k2 = k3 = k4 = k5 = k6 = k7 = k8 = k9 = k10 = k11 = k12 = k13 = k14 = k15 = 0.0
+    r0 = r1 = r2 = r3 = r4 = r5 = r6 = r7 = r8 = r9 = r10 = r11 = r12 = r13 = r14 = r15 = 0.0
     for b in range(b_lo, b_hi):
         last = n
         for i in range(16):
@@ -946,34 +946,90 @@ def _quad_kernel(position, sp, state0, phys, h0, substeps, gains,
             wh1 = min(max(wc[1], wmin), wmax)
             wh2 = min(max(wc[2], wmin), wmax)
             wh3 = min(max(wc[3], wmin), wmax)
+            # scalars, not arrays, so that the stages' values stay in registers; the sum of the four
+            # stages' derivatives is formed as it goes, in the order of k1 + 2 k2 + 2 k3 + k4
             for _sub in range(substeps):
-                for stage in range(4):  # (the positions st[0:3] enter no derivative)
+                x3, x4, x5, x6, x7, x8, x9, x10, x11, x12, x13, x14, x15 = (
+                    s[3], s[4], s[5], s[6], s[7], s[8], s[9], s[10], s[11], s[12], s[13], s[14], s[15])
+                for stage in range(4):  # (the positions enter no derivative)
                     if stage == 0:
-                        for i in range(3, 16):
-                            st[i] = s[i]
+                        t3 = x3
+                        t4 = x4
+                        t5 = x5
+                        t6 = x6
+                        t7 = x7
+                        t8 = x8
+                        t9 = x9
+                        t10 = x10
+                        t11 = x11
+                        t12 = x12
+                        t13 = x13
+                        t14 = x14
+                        t15 = x15
                     elif stage == 3:
-                        for i in range(3, 16):
-                            st[i] = s[i] + dt * kk[2, i]
+                        t3 = x3 + dt * k3
+                        t4 = x4 + dt * k4
+                        t5 = x5 + dt * k5
+                        t6 = x6 + dt * k6
+                        t7 = x7 + dt * k7
+                        t8 = x8 + dt * k8
+                        t9 = x9 + dt * k9
+                        t10 = x10 + dt * k10
+                        t11 = x11 + dt * k11
+                        t12 = x12 + dt * k12
+                        t13 = x13 + dt * k13
+                        t14 = x14 + dt * k14
+                        t15 = x15 + dt * k15
                     else:
-                        for i in range(3, 16):
-                            st[i] = s[i] + half_dt * kk[stage - 1, i]
+                        t3 = x3 + half_dt * k3
+                        t4 = x4 + half_dt * k4
+                        t5 = x5 + half_dt * k5
+                        t6 = x6 + half_dt * k6
+                        t7 = x7 + half_dt * k7
+                        t8 = x8 + half_dt * k8
+                        t9 = x9 + half_dt * k9
+                        t10 = x10 + half_dt * k10
+                        t11 = x11 + half_dt * k11
+                        t12 = x12 + half_dt * k12
+                        t13 = x13 + half_dt * k13
+                        t14 = x14 + half_dt * k14
+                        t15 = x15 + half_dt * k15
                     # cos and sin of roll, pitch, yaw by the angle-addition formula from a base angle's
                     # (libm's), the turn d from it by its Taylor series; a new base once |d| > 1/16 rad
-                    for j in range(3):
-                        d = st[6 + j] - base[j]
-                        if abs(d) > _ADD_MAX:
-                            base[j] = st[6 + j]
-                            cbase[j] = math.cos(base[j])
-                            sbase[j] = math.sin(base[j])
-                            d = 0.0
-                        d2 = d * d
-                        cd = 1.0 - d2 * (_T2 - d2 * (_T4 - d2 * (_T6 - d2 * _T8)))
-                        sd = d * (1.0 - d2 * (_T3 - d2 * (_T5 - d2 * (_T7 - d2 * _T9))))
-                        cang[j] = cbase[j] * cd - sbase[j] * sd
-                        sang[j] = sbase[j] * cd + cbase[j] * sd
-                    cphi, cth, cpsi = cang[0], cang[1], cang[2]
-                    sphi, sth, spsi = sang[0], sang[1], sang[2]
-                    w0, w1, w2, w3 = st[12], st[13], st[14], st[15]
+                    d = t6 - base[0]
+                    if abs(d) > _ADD_MAX:
+                        base[0] = t6
+                        cbase[0] = math.cos(t6)
+                        sbase[0] = math.sin(t6)
+                        d = 0.0
+                    d2 = d * d
+                    cd = 1.0 - d2 * (_T2 - d2 * (_T4 - d2 * (_T6 - d2 * _T8)))
+                    sd = d * (1.0 - d2 * (_T3 - d2 * (_T5 - d2 * (_T7 - d2 * _T9))))
+                    cphi = cbase[0] * cd - sbase[0] * sd
+                    sphi = sbase[0] * cd + cbase[0] * sd
+                    d = t7 - base[1]
+                    if abs(d) > _ADD_MAX:
+                        base[1] = t7
+                        cbase[1] = math.cos(t7)
+                        sbase[1] = math.sin(t7)
+                        d = 0.0
+                    d2 = d * d
+                    cd = 1.0 - d2 * (_T2 - d2 * (_T4 - d2 * (_T6 - d2 * _T8)))
+                    sd = d * (1.0 - d2 * (_T3 - d2 * (_T5 - d2 * (_T7 - d2 * _T9))))
+                    cth = cbase[1] * cd - sbase[1] * sd
+                    sth = sbase[1] * cd + cbase[1] * sd
+                    d = t8 - base[2]
+                    if abs(d) > _ADD_MAX:
+                        base[2] = t8
+                        cbase[2] = math.cos(t8)
+                        sbase[2] = math.sin(t8)
+                        d = 0.0
+                    d2 = d * d
+                    cd = 1.0 - d2 * (_T2 - d2 * (_T4 - d2 * (_T6 - d2 * _T8)))
+                    sd = d * (1.0 - d2 * (_T3 - d2 * (_T5 - d2 * (_T7 - d2 * _T9))))
+                    cpsi = cbase[2] * cd - sbase[2] * sd
+                    spsi = sbase[2] * cd + cbase[2] * sd
+                    w0, w1, w2, w3 = t12, t13, t14, t15
                     q0, q1, q2, q3 = w0 * w0, w1 * w1, w2 * w2, w3 * w3
                     uu1 = bt * (q0 + q1 + q2 + q3)
                     uu2 = bt * (q3 - q1)
@@ -981,25 +1037,90 @@ def _quad_kernel(position, sp, state0, phys, h0, substeps, gains,
                     uu4 = dm * (q1 + q3 - q0 - q2)
                     wr = w1 + w3 - w0 - w2
                     acc = uu1 * inv_mass
-                    dphi, dth, dpsi = st[9], st[10], st[11]
-                    kk[stage, 0] = st[3]
-                    kk[stage, 1] = st[4]
-                    kk[stage, 2] = st[5]
-                    kk[stage, 3] = (cphi * sth * cpsi + sphi * spsi) * acc
-                    kk[stage, 4] = (cphi * sth * spsi - sphi * cpsi) * acc
-                    kk[stage, 5] = cphi * cth * acc - grav
-                    kk[stage, 6] = dphi
-                    kk[stage, 7] = dth
-                    kk[stage, 8] = dpsi
-                    kk[stage, 9] = dth * dpsi * gyro_x - jr_x * dth * wr + arm_x * uu2
-                    kk[stage, 10] = dphi * dpsi * gyro_y + jr_y * dphi * wr + arm_y * uu3
-                    kk[stage, 11] = dphi * dth * gyro_z + uu4 * inv_iz
-                    kk[stage, 12] = tm * (wh0 - w0)
-                    kk[stage, 13] = tm * (wh1 - w1)
-                    kk[stage, 14] = tm * (wh2 - w2)
-                    kk[stage, 15] = tm * (wh3 - w3)
-                for i in range(16):
-                    s[i] = s[i] + (dt / 6.0) * (kk[0, i] + 2.0 * kk[1, i] + 2.0 * kk[2, i] + kk[3, i])
+                    dphi, dth, dpsi = t9, t10, t11
+                    k0 = t3
+                    k1 = t4
+                    k2 = t5
+                    k3 = (cphi * sth * cpsi + sphi * spsi) * acc
+                    k4 = (cphi * sth * spsi - sphi * cpsi) * acc
+                    k5 = cphi * cth * acc - grav
+                    k6 = dphi
+                    k7 = dth
+                    k8 = dpsi
+                    k9 = dth * dpsi * gyro_x - jr_x * dth * wr + arm_x * uu2
+                    k10 = dphi * dpsi * gyro_y + jr_y * dphi * wr + arm_y * uu3
+                    k11 = dphi * dth * gyro_z + uu4 * inv_iz
+                    k12 = tm * (wh0 - w0)
+                    k13 = tm * (wh1 - w1)
+                    k14 = tm * (wh2 - w2)
+                    k15 = tm * (wh3 - w3)
+                    if stage == 0:
+                        r0 = k0
+                        r1 = k1
+                        r2 = k2
+                        r3 = k3
+                        r4 = k4
+                        r5 = k5
+                        r6 = k6
+                        r7 = k7
+                        r8 = k8
+                        r9 = k9
+                        r10 = k10
+                        r11 = k11
+                        r12 = k12
+                        r13 = k13
+                        r14 = k14
+                        r15 = k15
+                    elif stage == 3:
+                        r0 = r0 + k0
+                        r1 = r1 + k1
+                        r2 = r2 + k2
+                        r3 = r3 + k3
+                        r4 = r4 + k4
+                        r5 = r5 + k5
+                        r6 = r6 + k6
+                        r7 = r7 + k7
+                        r8 = r8 + k8
+                        r9 = r9 + k9
+                        r10 = r10 + k10
+                        r11 = r11 + k11
+                        r12 = r12 + k12
+                        r13 = r13 + k13
+                        r14 = r14 + k14
+                        r15 = r15 + k15
+                    else:
+                        r0 = r0 + 2.0 * k0
+                        r1 = r1 + 2.0 * k1
+                        r2 = r2 + 2.0 * k2
+                        r3 = r3 + 2.0 * k3
+                        r4 = r4 + 2.0 * k4
+                        r5 = r5 + 2.0 * k5
+                        r6 = r6 + 2.0 * k6
+                        r7 = r7 + 2.0 * k7
+                        r8 = r8 + 2.0 * k8
+                        r9 = r9 + 2.0 * k9
+                        r10 = r10 + 2.0 * k10
+                        r11 = r11 + 2.0 * k11
+                        r12 = r12 + 2.0 * k12
+                        r13 = r13 + 2.0 * k13
+                        r14 = r14 + 2.0 * k14
+                        r15 = r15 + 2.0 * k15
+                s[0] = s[0] + sixth_dt * r0
+                s[1] = s[1] + sixth_dt * r1
+                s[2] = s[2] + sixth_dt * r2
+                s[3] = s[3] + sixth_dt * r3
+                s[4] = s[4] + sixth_dt * r4
+                s[5] = s[5] + sixth_dt * r5
+                s[6] = s[6] + sixth_dt * r6
+                s[7] = s[7] + sixth_dt * r7
+                s[8] = s[8] + sixth_dt * r8
+                s[9] = s[9] + sixth_dt * r9
+                s[10] = s[10] + sixth_dt * r10
+                s[11] = s[11] + sixth_dt * r11
+                s[12] = s[12] + sixth_dt * r12
+                s[13] = s[13] + sixth_dt * r13
+                s[14] = s[14] + sixth_dt * r14
+                s[15] = s[15] + sixth_dt * r15
         # --- copy the run's record out (one contiguous row per signal); after a divergence NaN
         for i in range(nkeep):
             for j in range(last):
