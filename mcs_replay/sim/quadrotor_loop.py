@@ -530,19 +530,21 @@ def simulate_quadrotor(setpoints: Mapping[str, np.ndarray], h0: float, runs: Seq
         s0 = np.zeros((nb, 3, m))
         y0 = np.zeros((nb, 3, 3))
         rf = np.zeros(nb, dtype=np.bool_)
+        order = np.zeros(nb, dtype=np.int64)
         for b, per_axis in enumerate(forms):
             for a, form in enumerate(per_axis):
                 f = form.padded(m)
                 A[b], Bv[b], C[b], D[b] = f.A, f.B, f.C, f.D
                 s0[b, a], y0[b, a] = f.s0, f.y0
                 rf[b] = f.reads_first
-        arrays.append((A, Bv, C, D, s0, y0, rf))
+                order[b] = form.order
+        arrays.append((A, Bv, C, D, s0, y0, rf, order))
     gains = np.array([g.as_array() for g in s.gains])
     out = np.empty((len(names), nb, n))  # the kernel writes every entry
     diverged_at = np.full(nb, -1, dtype=np.int64)
-    (ai, bi, ci, di, s0i, y0i, rfi), (ao, bo, co, do, s0o, y0o, rfo) = arrays
+    (ai, bi, ci, di, s0i, y0i, rfi, mi), (ao, bo, co, do, s0o, y0o, rfo, mo) = arrays
     args = (s.position, s.sp, s.state0, s.params.as_array(), s.h0, s.substeps, gains,
-            ai, bi, ci, di, s0i, y0i, rfi, ao, bo, co, do, s0o, y0o, rfo,
+            ai, bi, ci, di, s0i, y0i, rfi, mi, ao, bo, co, do, s0o, y0o, rfo, mo,
             s.tau_inner, s.tau_outer, s.sensor, s.process, MIN_TILT_COSINE, DIVERGE_DISTANCE, DIVERGE_FLOOR)
     _compile_once(args, slot, out, diverged_at)
     share_runs(lambda lo, hi: _quad_kernel(*args, slot, lo, hi, out, diverged_at), nb, workers)
@@ -706,8 +708,8 @@ def simulate_quadrotor_reference(setpoints: Mapping[str, np.ndarray], h0: float,
 
 @jit_kernel
 def _quad_kernel(position, sp, state0, phys, h0, substeps, gains,
-                 a_in, b_in, c_in, d_in, s0_in, y0_in, rf_in,
-                 a_out, b_out, c_out, d_out, s0_out, y0_out, rf_out,
+                 a_in, b_in, c_in, d_in, s0_in, y0_in, rf_in, m_in,
+                 a_out, b_out, c_out, d_out, s0_out, y0_out, rf_out, m_out,
                  tau_in, tau_out, sensor, process, min_cos, max_dist, floor, slot, b_lo, b_hi, out,
                  diverged_at):  # pragma: no cover - compiled
     n = sp.shape[0]
@@ -805,17 +807,18 @@ def _quad_kernel(position, sp, state0, phys, h0, substeps, gains,
                     for j in range(3):
                         yo[a, j] = y0_out[b, a, j]
                 else:
+                    mo = m_out[b]  # the generator's states (the padded ones stay zero)
                     for j in range(3):
                         acc = 0.0
-                        for i in range(4):
+                        for i in range(mo):
                             acc += c_out[b, j, i] * go[a, i]
                         yo[a, j] = acc + d_out[b, j] * xout[a]
-                    for i in range(4):
+                    for i in range(mo):
                         acc = 0.0
-                        for j in range(4):
+                        for j in range(mo):
                             acc += a_out[b, i, j] * go[a, j]
                         tmp[i] = acc + b_out[b, i] * xout[a]
-                    for i in range(4):
+                    for i in range(mo):
                         go[a, i] = tmp[i]
                 kp = gains[b, 6 + a]
                 kd = gains[b, 9 + a]
@@ -852,17 +855,18 @@ def _quad_kernel(position, sp, state0, phys, h0, substeps, gains,
                     for j in range(3):
                         yi[a, j] = y0_in[b, a, j]
                 else:
+                    mo = m_in[b]  # the generator's states (the padded ones stay zero)
                     for j in range(3):
                         acc = 0.0
-                        for i in range(4):
+                        for i in range(mo):
                             acc += c_in[b, j, i] * gi[a, i]
                         yi[a, j] = acc + d_in[b, j] * xin[a]
-                    for i in range(4):
+                    for i in range(mo):
                         acc = 0.0
-                        for j in range(4):
+                        for j in range(mo):
                             acc += a_in[b, i, j] * gi[a, j]
                         tmp[i] = acc + b_in[b, i] * xin[a]
-                    for i in range(4):
+                    for i in range(mo):
                         gi[a, i] = tmp[i]
                 kp = gains[b, a]
                 kd = gains[b, 3 + a]
