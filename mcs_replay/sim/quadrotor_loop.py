@@ -454,9 +454,9 @@ def simulate_quadrotor(setpoints: Mapping[str, np.ndarray], h0: float, runs: Seq
     turn's by its Taylor series, and the divisions by the mass and the inertias
     are multiplications by their reciprocals. Each differs from the reference
     by a few ulp (tested to 1e-9; ~1e-12 of the signals' range after 30 s
-    with noise) and together they cut the cost of a run by 2.5-3x. The runs of a batch are independent:
-    they are shared out among ``threads`` threads (the kernel releases the
-    GIL), with the same result whatever the number.
+    with noise). The runs of a batch are independent: they are shared out
+    among ``threads`` threads (the kernel releases the GIL), with the same
+    result whatever the number.
 
     Parameters
     ----------
