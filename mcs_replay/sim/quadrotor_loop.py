@@ -60,9 +60,7 @@ with the plant's and the controller's own functions, the specification.
 
 from __future__ import annotations
 
-import itertools
 import math
-import os
 import threading
 from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass
@@ -88,7 +86,7 @@ from ..filters import FILTERS, LinearForm
 from ..filters._jit import jit_kernel
 from ..plants.quadrotor import STATE_INDEX, STATE_NAMES, QuadrotorParams, hover_state, rk4_step
 from ..spec import FilterSpec
-from . import CompareMode, Noise, Run, SimBatch, check_loop_arguments
+from . import CompareMode, Noise, Run, SimBatch, check_loop_arguments, run_threads, share_runs
 
 __all__ = [
     "AXES",
@@ -413,6 +411,10 @@ def _kept(signals: Collection[str] | None) -> tuple[tuple[str, ...], np.ndarray]
     return names, slot
 
 
+_ADD_MAX = 1.0 / 16.0
+"""rad: the kernel takes the cos/sin of an angle by the angle-addition formula up to this from its base."""
+_T2, _T3, _T4, _T5, _T6, _T7, _T8, _T9 = (1.0 / math.factorial(k) for k in range(2, 10))
+
 _COMPILE_LOCK = threading.Lock()
 _compiled = False
 
@@ -425,14 +427,6 @@ def _compile_once(args: tuple, slot: np.ndarray, out: np.ndarray, diverged_at: n
             if not _compiled:
                 _quad_kernel(*args, slot, 0, 0, out, diverged_at)
                 _compiled = True
-
-
-def _workers(threads: int | None, nb: int) -> int:
-    if threads is None:
-        threads = os.cpu_count() or 1
-    if isinstance(threads, bool) or int(threads) != threads or int(threads) < 1:
-        raise InputError(f"threads must be an integer >= 1, got {threads!r}", where="threads")
-    return max(1, min(int(threads), nb))
 
 
 def _diverged(s: np.ndarray) -> bool:
@@ -454,7 +448,15 @@ def simulate_quadrotor(setpoints: Mapping[str, np.ndarray], h0: float, runs: Seq
 
     The kernel is compiled by numba on the first call (cached on disk); the
     loop is the module docstring's, arithmetic for arithmetic the same as
-    :func:`simulate_quadrotor_reference`.
+    :func:`simulate_quadrotor_reference` except in the plant's RK4 stages: the
+    angles' cosines and sines come from a base angle's (libm's, taken anew once
+    the angle has turned 1/16 rad from it) by the angle-addition formula, the
+    turn's by its Taylor series, and the divisions by the mass and the inertias
+    are multiplications by their reciprocals. Each differs from the reference
+    by a few ulp (tested to 1e-9; ~1e-12 of the signals' range after 30 s
+    with noise). The runs of a batch are independent: they are shared out
+    among ``threads`` threads (the kernel releases the GIL), with the same
+    result whatever the number.
 
     Parameters
     ----------
@@ -490,7 +492,8 @@ def simulate_quadrotor(setpoints: Mapping[str, np.ndarray], h0: float, runs: Seq
         Shape (n,), int64: the ticks' times, ns, for the result; default ``round(k h0 1e9)``.
     threads : int, optional
         Threads the batch is split over (runs are independent, so the result does
-        not depend on it); default one per CPU, at most one per run.
+        not depend on it); default numba's (one per CPU, or ``NUMBA_NUM_THREADS``), at
+        most one per run.
     signals : collection of str, optional
         Record only these of :data:`SIGNALS` (a sweep scoring 100 runs needs 3
         of the 45: the memory written per tick, not the arithmetic, then
@@ -515,7 +518,7 @@ def simulate_quadrotor(setpoints: Mapping[str, np.ndarray], h0: float, runs: Seq
         form; the error names the run.
     """
     s = _prepare(setpoints, h0, runs, setpoint_mode, params, mode, noise, initial_state, substeps, t_ns)
-    workers = _workers(threads, len(s.runs))
+    workers = run_threads(threads, len(s.runs))
     names, slot = _kept(signals)
     nb, n, m = len(s.runs), s.sp.shape[0], _MAX_ORDER
     arrays = []
@@ -527,32 +530,24 @@ def simulate_quadrotor(setpoints: Mapping[str, np.ndarray], h0: float, runs: Seq
         s0 = np.zeros((nb, 3, m))
         y0 = np.zeros((nb, 3, 3))
         rf = np.zeros(nb, dtype=np.bool_)
+        order = np.zeros(nb, dtype=np.int64)
         for b, per_axis in enumerate(forms):
             for a, form in enumerate(per_axis):
                 f = form.padded(m)
                 A[b], Bv[b], C[b], D[b] = f.A, f.B, f.C, f.D
                 s0[b, a], y0[b, a] = f.s0, f.y0
                 rf[b] = f.reads_first
-        arrays.append((A, Bv, C, D, s0, y0, rf))
+                order[b] = form.order
+        arrays.append((A, Bv, C, D, s0, y0, rf, order))
     gains = np.array([g.as_array() for g in s.gains])
     out = np.empty((len(names), nb, n))  # the kernel writes every entry
     diverged_at = np.full(nb, -1, dtype=np.int64)
-    (ai, bi, ci, di, s0i, y0i, rfi), (ao, bo, co, do, s0o, y0o, rfo) = arrays
+    (ai, bi, ci, di, s0i, y0i, rfi, mi), (ao, bo, co, do, s0o, y0o, rfo, mo) = arrays
     args = (s.position, s.sp, s.state0, s.params.as_array(), s.h0, s.substeps, gains,
-            ai, bi, ci, di, s0i, y0i, rfi, ao, bo, co, do, s0o, y0o, rfo,
+            ai, bi, ci, di, s0i, y0i, rfi, mi, ao, bo, co, do, s0o, y0o, rfo, mo,
             s.tau_inner, s.tau_outer, s.sensor, s.process, MIN_TILT_COSINE, DIVERGE_DISTANCE, DIVERGE_FLOOR)
     _compile_once(args, slot, out, diverged_at)
-    if workers == 1:
-        _quad_kernel(*args, slot, 0, nb, out, diverged_at)
-    else:
-        from concurrent.futures import ThreadPoolExecutor
-
-        bounds = np.linspace(0, nb, workers + 1).round().astype(np.int64)
-        with ThreadPoolExecutor(max_workers=workers) as pool:
-            jobs = [pool.submit(_quad_kernel, *args, slot, int(lo), int(hi), out, diverged_at)
-                    for lo, hi in itertools.pairwise(bounds)]
-            for job in jobs:
-                job.result()
+    share_runs(lambda lo, hi: _quad_kernel(*args, slot, lo, hi, out, diverged_at), nb, workers)
     return _batch(s, out, diverged_at, names)
 
 
@@ -713,19 +708,23 @@ def simulate_quadrotor_reference(setpoints: Mapping[str, np.ndarray], h0: float,
 
 @jit_kernel
 def _quad_kernel(position, sp, state0, phys, h0, substeps, gains,
-                 a_in, b_in, c_in, d_in, s0_in, y0_in, rf_in,
-                 a_out, b_out, c_out, d_out, s0_out, y0_out, rf_out,
+                 a_in, b_in, c_in, d_in, s0_in, y0_in, rf_in, m_in,
+                 a_out, b_out, c_out, d_out, s0_out, y0_out, rf_out, m_out,
                  tau_in, tau_out, sensor, process, min_cos, max_dist, floor, slot, b_lo, b_hi, out,
                  diverged_at):  # pragma: no cover - compiled
     n = sp.shape[0]
     mass, arm, ix, iy, iz, jr = phys[0], phys[1], phys[2], phys[3], phys[4], phys[5]
     wmin, wmax, bt, dm, tm, grav = phys[6], phys[7], phys[8], phys[9], phys[10], phys[11]
     dt = h0 / substeps
+    half_dt = 0.5 * dt
+    sixth_dt = dt / 6.0
+    # the plant's divisions by the mass and inertias as multiplications (a few ulp each)
+    inv_mass = 1.0 / mass
+    gyro_x, gyro_y, gyro_z = (iy - iz) / ix, (iz - ix) / iy, (ix - iy) / iz
+    jr_x, jr_y, arm_x, arm_y, inv_iz = jr / ix, jr / iy, arm / ix, arm / iy, 1.0 / iz
     half_pi = 0.5 * math.pi
     nan = math.nan
     s = np.empty(16)
-    st = np.empty(16)
-    kk = np.empty((4, 16))
     ym = np.empty(12)
     gi = np.empty((3, 4))
     go = np.empty((3, 4))
@@ -740,13 +739,23 @@ def _quad_kernel(position, sp, state0, phys, h0, substeps, gains,
     acc_o = np.empty(3)
     w = np.empty(4)
     wc = np.empty(4)
+    base = np.empty(3)  # roll, pitch, yaw at which cbase, sbase were taken from libm
+    cbase = np.empty(3)
+    sbase = np.empty(3)
     nsig = slot.shape[0]
     nkeep = out.shape[0]
     rec = np.empty((n, nkeep))  # the run's kept signals, tick by tick
+    # a stage's derivatives k and their RK4 sums r, as scalars
+    k0 = k1 = k2 = k3 = k4 = k5 = k6 = k7 = k8 = k9 = k10 = k11 = k12 = k13 = k14 = k15 = 0.0
+    r0 = r1 = r2 = r3 = r4 = r5 = r6 = r7 = r8 = r9 = r10 = r11 = r12 = r13 = r14 = r15 = 0.0
     for b in range(b_lo, b_hi):
         last = n
         for i in range(16):
             s[i] = state0[i]
+        for j in range(3):
+            base[j] = state0[6 + j]
+            cbase[j] = math.cos(base[j])
+            sbase[j] = math.sin(base[j])
         for a in range(3):
             for i in range(4):
                 gi[a, i] = s0_in[b, a, i]
@@ -798,17 +807,18 @@ def _quad_kernel(position, sp, state0, phys, h0, substeps, gains,
                     for j in range(3):
                         yo[a, j] = y0_out[b, a, j]
                 else:
+                    mo = m_out[b]  # the generator's states (the padded ones stay zero)
                     for j in range(3):
                         acc = 0.0
-                        for i in range(4):
+                        for i in range(mo):
                             acc += c_out[b, j, i] * go[a, i]
                         yo[a, j] = acc + d_out[b, j] * xout[a]
-                    for i in range(4):
+                    for i in range(mo):
                         acc = 0.0
-                        for j in range(4):
+                        for j in range(mo):
                             acc += a_out[b, i, j] * go[a, j]
                         tmp[i] = acc + b_out[b, i] * xout[a]
-                    for i in range(4):
+                    for i in range(mo):
                         go[a, i] = tmp[i]
                 kp = gains[b, 6 + a]
                 kd = gains[b, 9 + a]
@@ -845,17 +855,18 @@ def _quad_kernel(position, sp, state0, phys, h0, substeps, gains,
                     for j in range(3):
                         yi[a, j] = y0_in[b, a, j]
                 else:
+                    mo = m_in[b]  # the generator's states (the padded ones stay zero)
                     for j in range(3):
                         acc = 0.0
-                        for i in range(4):
+                        for i in range(mo):
                             acc += c_in[b, j, i] * gi[a, i]
                         yi[a, j] = acc + d_in[b, j] * xin[a]
-                    for i in range(4):
+                    for i in range(mo):
                         acc = 0.0
-                        for j in range(4):
+                        for j in range(mo):
                             acc += a_in[b, i, j] * gi[a, j]
                         tmp[i] = acc + b_in[b, i] * xin[a]
-                    for i in range(4):
+                    for i in range(mo):
                         gi[a, i] = tmp[i]
                 kp = gains[b, a]
                 kd = gains[b, 3 + a]
@@ -934,51 +945,186 @@ def _quad_kernel(position, sp, state0, phys, h0, substeps, gains,
             r = slot[44]
             if r >= 0:
                 rec[k, r] = 1.0 if sat else 0.0
-            # --- plant: RK4 substeps with the rotor commands held
+            # --- plant: RK4 substeps with the rotor commands held (clipped once: the plant clips them)
+            wh0 = min(max(wc[0], wmin), wmax)
+            wh1 = min(max(wc[1], wmin), wmax)
+            wh2 = min(max(wc[2], wmin), wmax)
+            wh3 = min(max(wc[3], wmin), wmax)
+            # scalars, not arrays, so that the stages' values stay in registers; the sum of the four
+            # stages' derivatives is formed as it goes, in the order of k1 + 2 k2 + 2 k3 + k4
             for _sub in range(substeps):
-                for stage in range(4):
+                x3, x4, x5, x6, x7, x8, x9, x10, x11, x12, x13, x14, x15 = (
+                    s[3], s[4], s[5], s[6], s[7], s[8], s[9], s[10], s[11], s[12], s[13], s[14], s[15])
+                for stage in range(4):  # (the positions enter no derivative)
                     if stage == 0:
-                        for i in range(16):
-                            st[i] = s[i]
+                        t3 = x3
+                        t4 = x4
+                        t5 = x5
+                        t6 = x6
+                        t7 = x7
+                        t8 = x8
+                        t9 = x9
+                        t10 = x10
+                        t11 = x11
+                        t12 = x12
+                        t13 = x13
+                        t14 = x14
+                        t15 = x15
                     elif stage == 3:
-                        for i in range(16):
-                            st[i] = s[i] + dt * kk[2, i]
+                        t3 = x3 + dt * k3
+                        t4 = x4 + dt * k4
+                        t5 = x5 + dt * k5
+                        t6 = x6 + dt * k6
+                        t7 = x7 + dt * k7
+                        t8 = x8 + dt * k8
+                        t9 = x9 + dt * k9
+                        t10 = x10 + dt * k10
+                        t11 = x11 + dt * k11
+                        t12 = x12 + dt * k12
+                        t13 = x13 + dt * k13
+                        t14 = x14 + dt * k14
+                        t15 = x15 + dt * k15
                     else:
-                        for i in range(16):
-                            st[i] = s[i] + 0.5 * dt * kk[stage - 1, i]
-                    w0, w1, w2, w3 = st[12], st[13], st[14], st[15]
+                        t3 = x3 + half_dt * k3
+                        t4 = x4 + half_dt * k4
+                        t5 = x5 + half_dt * k5
+                        t6 = x6 + half_dt * k6
+                        t7 = x7 + half_dt * k7
+                        t8 = x8 + half_dt * k8
+                        t9 = x9 + half_dt * k9
+                        t10 = x10 + half_dt * k10
+                        t11 = x11 + half_dt * k11
+                        t12 = x12 + half_dt * k12
+                        t13 = x13 + half_dt * k13
+                        t14 = x14 + half_dt * k14
+                        t15 = x15 + half_dt * k15
+                    # cos and sin of roll, pitch, yaw by the angle-addition formula from a base angle's
+                    # (libm's), the turn d from it by its Taylor series; a new base once |d| > 1/16 rad
+                    d = t6 - base[0]
+                    if abs(d) > _ADD_MAX:
+                        base[0] = t6
+                        cbase[0] = math.cos(t6)
+                        sbase[0] = math.sin(t6)
+                        d = 0.0
+                    d2 = d * d
+                    cd = 1.0 - d2 * (_T2 - d2 * (_T4 - d2 * (_T6 - d2 * _T8)))
+                    sd = d * (1.0 - d2 * (_T3 - d2 * (_T5 - d2 * (_T7 - d2 * _T9))))
+                    cphi = cbase[0] * cd - sbase[0] * sd
+                    sphi = sbase[0] * cd + cbase[0] * sd
+                    d = t7 - base[1]
+                    if abs(d) > _ADD_MAX:
+                        base[1] = t7
+                        cbase[1] = math.cos(t7)
+                        sbase[1] = math.sin(t7)
+                        d = 0.0
+                    d2 = d * d
+                    cd = 1.0 - d2 * (_T2 - d2 * (_T4 - d2 * (_T6 - d2 * _T8)))
+                    sd = d * (1.0 - d2 * (_T3 - d2 * (_T5 - d2 * (_T7 - d2 * _T9))))
+                    cth = cbase[1] * cd - sbase[1] * sd
+                    sth = sbase[1] * cd + cbase[1] * sd
+                    d = t8 - base[2]
+                    if abs(d) > _ADD_MAX:
+                        base[2] = t8
+                        cbase[2] = math.cos(t8)
+                        sbase[2] = math.sin(t8)
+                        d = 0.0
+                    d2 = d * d
+                    cd = 1.0 - d2 * (_T2 - d2 * (_T4 - d2 * (_T6 - d2 * _T8)))
+                    sd = d * (1.0 - d2 * (_T3 - d2 * (_T5 - d2 * (_T7 - d2 * _T9))))
+                    cpsi = cbase[2] * cd - sbase[2] * sd
+                    spsi = sbase[2] * cd + cbase[2] * sd
+                    w0, w1, w2, w3 = t12, t13, t14, t15
                     q0, q1, q2, q3 = w0 * w0, w1 * w1, w2 * w2, w3 * w3
                     uu1 = bt * (q0 + q1 + q2 + q3)
                     uu2 = bt * (q3 - q1)
                     uu3 = bt * (q2 - q0)
                     uu4 = dm * (q1 + q3 - q0 - q2)
                     wr = w1 + w3 - w0 - w2
-                    cphi = math.cos(st[6])
-                    sphi = math.sin(st[6])
-                    cth = math.cos(st[7])
-                    sth = math.sin(st[7])
-                    cpsi = math.cos(st[8])
-                    spsi = math.sin(st[8])
-                    acc = uu1 / mass
-                    dphi, dth, dpsi = st[9], st[10], st[11]
-                    kk[stage, 0] = st[3]
-                    kk[stage, 1] = st[4]
-                    kk[stage, 2] = st[5]
-                    kk[stage, 3] = (cphi * sth * cpsi + sphi * spsi) * acc
-                    kk[stage, 4] = (cphi * sth * spsi - sphi * cpsi) * acc
-                    kk[stage, 5] = cphi * cth * acc - grav
-                    kk[stage, 6] = dphi
-                    kk[stage, 7] = dth
-                    kk[stage, 8] = dpsi
-                    kk[stage, 9] = dth * dpsi * (iy - iz) / ix - jr / ix * dth * wr + arm / ix * uu2
-                    kk[stage, 10] = dphi * dpsi * (iz - ix) / iy + jr / iy * dphi * wr + arm / iy * uu3
-                    kk[stage, 11] = dphi * dth * (ix - iy) / iz + uu4 / iz
-                    kk[stage, 12] = tm * (min(max(wc[0], wmin), wmax) - w0)
-                    kk[stage, 13] = tm * (min(max(wc[1], wmin), wmax) - w1)
-                    kk[stage, 14] = tm * (min(max(wc[2], wmin), wmax) - w2)
-                    kk[stage, 15] = tm * (min(max(wc[3], wmin), wmax) - w3)
-                for i in range(16):
-                    s[i] = s[i] + (dt / 6.0) * (kk[0, i] + 2.0 * kk[1, i] + 2.0 * kk[2, i] + kk[3, i])
+                    acc = uu1 * inv_mass
+                    dphi, dth, dpsi = t9, t10, t11
+                    k0 = t3
+                    k1 = t4
+                    k2 = t5
+                    k3 = (cphi * sth * cpsi + sphi * spsi) * acc
+                    k4 = (cphi * sth * spsi - sphi * cpsi) * acc
+                    k5 = cphi * cth * acc - grav
+                    k6 = dphi
+                    k7 = dth
+                    k8 = dpsi
+                    k9 = dth * dpsi * gyro_x - jr_x * dth * wr + arm_x * uu2
+                    k10 = dphi * dpsi * gyro_y + jr_y * dphi * wr + arm_y * uu3
+                    k11 = dphi * dth * gyro_z + uu4 * inv_iz
+                    k12 = tm * (wh0 - w0)
+                    k13 = tm * (wh1 - w1)
+                    k14 = tm * (wh2 - w2)
+                    k15 = tm * (wh3 - w3)
+                    if stage == 0:
+                        r0 = k0
+                        r1 = k1
+                        r2 = k2
+                        r3 = k3
+                        r4 = k4
+                        r5 = k5
+                        r6 = k6
+                        r7 = k7
+                        r8 = k8
+                        r9 = k9
+                        r10 = k10
+                        r11 = k11
+                        r12 = k12
+                        r13 = k13
+                        r14 = k14
+                        r15 = k15
+                    elif stage == 3:
+                        r0 = r0 + k0
+                        r1 = r1 + k1
+                        r2 = r2 + k2
+                        r3 = r3 + k3
+                        r4 = r4 + k4
+                        r5 = r5 + k5
+                        r6 = r6 + k6
+                        r7 = r7 + k7
+                        r8 = r8 + k8
+                        r9 = r9 + k9
+                        r10 = r10 + k10
+                        r11 = r11 + k11
+                        r12 = r12 + k12
+                        r13 = r13 + k13
+                        r14 = r14 + k14
+                        r15 = r15 + k15
+                    else:
+                        r0 = r0 + 2.0 * k0
+                        r1 = r1 + 2.0 * k1
+                        r2 = r2 + 2.0 * k2
+                        r3 = r3 + 2.0 * k3
+                        r4 = r4 + 2.0 * k4
+                        r5 = r5 + 2.0 * k5
+                        r6 = r6 + 2.0 * k6
+                        r7 = r7 + 2.0 * k7
+                        r8 = r8 + 2.0 * k8
+                        r9 = r9 + 2.0 * k9
+                        r10 = r10 + 2.0 * k10
+                        r11 = r11 + 2.0 * k11
+                        r12 = r12 + 2.0 * k12
+                        r13 = r13 + 2.0 * k13
+                        r14 = r14 + 2.0 * k14
+                        r15 = r15 + 2.0 * k15
+                s[0] = s[0] + sixth_dt * r0
+                s[1] = s[1] + sixth_dt * r1
+                s[2] = s[2] + sixth_dt * r2
+                s[3] = s[3] + sixth_dt * r3
+                s[4] = s[4] + sixth_dt * r4
+                s[5] = s[5] + sixth_dt * r5
+                s[6] = s[6] + sixth_dt * r6
+                s[7] = s[7] + sixth_dt * r7
+                s[8] = s[8] + sixth_dt * r8
+                s[9] = s[9] + sixth_dt * r9
+                s[10] = s[10] + sixth_dt * r10
+                s[11] = s[11] + sixth_dt * r11
+                s[12] = s[12] + sixth_dt * r12
+                s[13] = s[13] + sixth_dt * r13
+                s[14] = s[14] + sixth_dt * r14
+                s[15] = s[15] + sixth_dt * r15
         # --- copy the run's record out (one contiguous row per signal); after a divergence NaN
         for i in range(nkeep):
             for j in range(last):
