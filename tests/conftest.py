@@ -14,7 +14,8 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 SAMPLES = REPO / "samples"
 SHARED = Path(os.environ.get("MCS_REPLAY_SHARED", REPO.parent / "shared"))
-CONFORMANCE = SHARED / "data" / "mcap-conformance"
+CONFORMANCE = REPO / "tests" / "data" / "mcap-conformance"  # a copy of ../shared's (see its README)
+REAL = SHARED / "data" / "real"
 
 
 def run_cli(*args: str, cwd: Path | None = None, check: bool = False) -> subprocess.CompletedProcess:
@@ -56,4 +57,4 @@ def samples() -> Path:
 
 
 def requires_shared() -> pytest.MarkDecorator:
-    return pytest.mark.skipif(not CONFORMANCE.is_dir(), reason="../shared/data not present")
+    return pytest.mark.skipif(not REAL.is_dir(), reason="../shared/data/real not present")

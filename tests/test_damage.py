@@ -35,7 +35,7 @@ from mcs_replay.io.mcap_reader import (
 )
 from mcs_replay.signals import parse_signal_spec
 
-from .conftest import CONFORMANCE, cli_in_process, requires_shared
+from .conftest import CONFORMANCE, cli_in_process
 
 T0 = 1_700_000_000_000_000_000
 MAGIC = b"\x89MCAP0\r\n"
@@ -464,7 +464,6 @@ def test_cli_info_and_replay_recover(damaged, capsys, tmp_path: Path) -> None:
     assert "damaged log (--recover)" in err
 
 
-@requires_shared()
 def test_no_conformance_file_looks_damaged() -> None:
     """Every valid layout (padding, no CRCs, no summary, ...) reads the same with recover, and clean."""
     files = sorted(CONFORMANCE.glob("*/*.mcap"))

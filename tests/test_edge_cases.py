@@ -27,7 +27,7 @@ from mcs_replay.run import FilterJob, pair_signals, run_filter_job
 from mcs_replay.signals import Signal, SignalPair, parse_signal_spec
 from mcs_replay.spec import parse_filter_specs
 
-from .conftest import CONFORMANCE, cli_in_process, requires_shared
+from .conftest import CONFORMANCE, cli_in_process
 
 T0 = 1_700_000_000_000_000_000
 MS10 = 10_000_000
@@ -248,7 +248,6 @@ def test_out_of_order_mcap_is_sorted_stably(tmp_path: Path, capsys) -> None:
     assert pd.read_csv(out)["s_x"].tolist() == [0, 2, 1, 4, 6, 5, 5, 7, 8, 9]
 
 
-@requires_shared()
 def test_conformance_ten_messages_are_sorted_by_log_time(capsys) -> None:
     from mcs_replay.io.mcap_reader import MSG, iter_mcap, mcap_info
 

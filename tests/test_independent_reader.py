@@ -30,7 +30,7 @@ from mcs_replay.pipeline import run_pipeline
 from mcs_replay.signals import Signal, SignalPair
 from mcs_replay.spec import parse_filter_specs
 
-from .conftest import CONFORMANCE, SAMPLES, requires_shared, run_cli
+from .conftest import CONFORMANCE, SAMPLES, run_cli
 
 TS = Path(__file__).resolve().parent / "ts"
 NODE = shutil.which("node")
@@ -231,7 +231,6 @@ def json_variant(path: Path, feats: frozenset[str], compression: CompressionType
     return path
 
 
-@requires_shared()
 def test_every_conformance_layout_with_a_json_channel(tmp_path: Path) -> None:
     from mcs_replay.cli.app import main
 
@@ -257,7 +256,6 @@ def test_every_conformance_layout_with_a_json_channel(tmp_path: Path) -> None:
         assert got["attachments"] == want["attachments"] and got["metadata"][1:] == want["metadata"], fs
 
 
-@requires_shared()
 def test_augmented_copy_of_every_conformance_file(tmp_path: Path) -> None:
     """The 416 files themselves (opaque payloads, every layout), augmented with a filter result."""
     t = np.arange(0, 13, dtype=np.int64)

@@ -41,7 +41,7 @@ from mcs_replay.pipeline import run_pipeline
 from mcs_replay.signals import Signal, SignalPair, SignalSpec, parse_signal_spec
 from mcs_replay.spec import parse_filter_specs
 
-from .conftest import CONFORMANCE, requires_shared
+from .conftest import CONFORMANCE
 
 T0 = 1_700_000_000_000_000_000
 NS = 1_000_000_000
@@ -459,7 +459,6 @@ def plain_counts(path: Path) -> tuple[dict[str, int], Statistics | None, dict[in
     return by_topic, stats, channels
 
 
-@requires_shared()
 def test_info_on_every_conformance_file() -> None:
     files = conformance_files()
     assert len(files) == 416
@@ -721,7 +720,6 @@ def test_unwritable_output(tmp_path: Path) -> None:
                              version="9.9")
 
 
-@requires_shared()
 def test_augmented_copy_of_every_conformance_file(tmp_path: Path) -> None:
     # ticks every 2 ns over 0..12 ns: interleaved with the messages at 0..9 ns
     result = pipeline_for(np.arange(0, 13, dtype=np.int64), np.linspace(0, 1, 13), filters=("bd",),
