@@ -585,6 +585,17 @@ def test_json_quaternions_objects_and_arrays_and_header_time(tmp_path: Path) -> 
     np.testing.assert_array_equal(hdr.signals[1].t_ns, T0 + np.arange(50) * 20_000_000)
     with pytest.raises(InputError, match="channel /arr has no header"):
         read(path, "/arr.q[0]", time_source=TimeSource.HEADER)
+    unset = tmp_path / "unset.mcap"  # a publisher that never sets its header stamp
+    with unset.open("wb") as f:
+        w = Writer(f)
+        w.start()
+        c = w.register_channel("/obj", "json", 0)
+        for k in range(3):
+            w.add_message(c, T0 + k, json.dumps({"header": {"stamp": stamp(0)}, "v": k}).encode(), T0 + k)
+        w.finish()
+    with pytest.raises(InputError, match="channel /obj has a header stamp of 0"):
+        read(unset, "/obj.v", time_source=TimeSource.HEADER)
+    assert read(unset, "/obj.v").signals[0].t_ns.tolist() == [T0, T0 + 1, T0 + 2]
     with pytest.raises(SelectorError, match=r"/obj\.heading is not a quaternion"):
         read(path, "roll(/obj.heading)")
     bad = tmp_path / "zero.mcap"

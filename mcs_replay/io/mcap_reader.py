@@ -961,6 +961,10 @@ class _Collector:
                                  "(header.stamp.sec/nanosec, or timestamp) to time it by with "
                                  "--time-source header; use --time-source log", idx, lt)
             return None
+        if t == 0:
+            self._fail_all(feed, f"the message on channel {feed.topic} has a header stamp of 0 (its "
+                                 "publisher never set it); use --time-source log", idx, lt)
+            return None
         if not _INT64_MIN <= t <= _INT64_MAX:
             self._fail_all(feed, f"its header stamp {t} ns is beyond the int64 nanoseconds this tool "
                                  "works in", idx, lt)
