@@ -16,6 +16,8 @@ SAMPLES = REPO / "samples"
 SHARED = Path(os.environ.get("MCS_REPLAY_SHARED", REPO.parent / "shared"))
 CONFORMANCE = REPO / "tests" / "data" / "mcap-conformance"  # a copy of ../shared's (see its README)
 REAL = SHARED / "data" / "real"
+ACSL_CSV = REPO / "tests" / "data" / "acsl_x8_pid" / "log_20240613_121802_rows1296-1596.csv"
+"""A real 3 s motion-capture PID flight excerpt (BSD-3, see its README), around a yaw wrap at ±π."""
 
 
 def run_cli(*args: str, cwd: Path | None = None, check: bool = False) -> subprocess.CompletedProcess:

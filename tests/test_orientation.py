@@ -11,9 +11,7 @@ from mcs_replay.io.csv_reader import read_csv_signals
 from mcs_replay.orientation import Transform, apply_transform, quaternion_from_value, quaternion_to_euler
 from mcs_replay.signals import parse_signal_spec
 
-from .conftest import SHARED
-
-ACSL = SHARED / "data" / "real" / "csv" / "acsl_x8_pid_20240613_121802"
+from .conftest import ACSL_CSV
 
 
 def test_euler_matches_scipy_zyx_on_random_rotations():
@@ -112,9 +110,8 @@ def test_csv_quaternion_columns_and_errors(tmp_path):
         read_csv_signals(p, [parse_signal_spec("yaw(qw,qx,qy,qq)")])
 
 
-@pytest.mark.skipif(not ACSL.is_dir(), reason="../shared/data not present")
 def test_real_csv_yaw_that_wraps_is_unwrapped():
-    path = next(ACSL.glob("*.csv"))
+    path = ACSL_CSV
     raw = read_csv_signals(path, [parse_signal_spec("Yaw [rad]")], time_column="Current time [s]").signals[0]
     out = read_csv_signals(path, [parse_signal_spec("unwrap(Yaw [rad])")],
                            time_column="Current time [s]").signals[0]

@@ -10,9 +10,9 @@ import pytest
 from mcs_replay.io.readers import log_info, numeric_fields
 from mcs_replay.pairing import find_pairs
 
-from .conftest import SAMPLES, SHARED, run_cli
+from .conftest import ACSL_CSV, SAMPLES, run_cli
 
-ACSL = SHARED / "data" / "real" / "csv" / "acsl_x8_pid_20240613_121802" / "log_20240613_121802.csv"
+ACSL = ACSL_CSV
 
 
 def _by_setpoint(pairs):
@@ -140,7 +140,6 @@ def test_info_shows_pairs_in_text_and_json():
     assert "likely setpoint/state pairs" in text and "/joy.axes[3]" in text and "none known" in text
 
 
-@pytest.mark.skipif(not ACSL.is_file(), reason="shared ACSL CSV not present")
 def test_shared_acsl_csv():
     with ACSL.open() as f:
         columns = next(csv.reader(f))
