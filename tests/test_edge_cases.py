@@ -266,7 +266,7 @@ def test_conformance_ten_messages_are_sorted_by_log_time(capsys) -> None:
 # non-finite values mid-log
 
 
-@pytest.mark.parametrize("token", [b"NaN", b"Infinity", b"-Infinity", b"null", b"1e999"])
+@pytest.mark.parametrize("token", [b"NaN", b"Infinity", b"-Infinity", b"null", b"1e999", b"1" + b"0" * 400])
 def test_mcap_non_finite_mid_log_is_an_error_naming_time_and_signal_or_skipped(tmp_path: Path, capsys,
                                                                                 token: bytes) -> None:
     rows = [(T0 + i * MS10, b'{"x": ' + (token if i in (120, 121, 150) else str(i / 100).encode()) + b"}")
@@ -285,6 +285,25 @@ def test_mcap_non_finite_mid_log_is_an_error_naming_time_and_signal_or_skipped(t
                         "-o", str(tmp_path / "o.csv"))
     assert code == 0, err
     assert "roll: 3 non-finite sample(s) dropped (--skip-bad)" in err
+
+
+def test_ros2_non_finite_mid_log_is_skipped_too(tmp_path: Path) -> None:
+    """Typed messages take the fast walk after the first one: --skip-bad drops their NaN as well."""
+    from mcap_ros2.writer import Writer as Ros2Writer
+
+    log = tmp_path / "ros2.mcap"
+    with log.open("wb") as f:
+        w = Ros2Writer(f)
+        schema = w.register_msgdef("std_msgs/msg/Float64", "float64 data")
+        for i in range(300):
+            v = float("nan") if i in (120, 121, 150) else i / 100
+            w.write_message("/s", schema, {"data": v}, log_time=T0 + i * MS10)
+        w.finish()
+    with pytest.raises(InputError, match=r"message 120 on /s .*t = 1\.2 s"):
+        read_signals(log, [parse_signal_spec("roll=/s.data")])
+    got = read_signals(log, [parse_signal_spec("roll=/s.data")], skip_bad=True)
+    assert len(got.signals[0]) == 297 and np.isfinite(got.signals[0].values).all()
+    assert any("3 non-finite sample(s) dropped (--skip-bad)" in n for n in got.notes)
 
 
 @pytest.mark.parametrize("cell", ["nan", "inf", "-inf", "", "NA"])

@@ -732,6 +732,19 @@ def _plain_number(value: Any) -> float | None:
     return None
 
 
+def _non_finite(value: Any) -> bool:
+    """Whether a value is a number that is not finite (``--skip-bad`` drops those): NaN or ±inf
+    (floats, JSON ``NaN``/``Infinity`` tokens), JSON ``null``, an integer beyond float64."""
+    if value is None or is_json_constant(value) or isinstance(value, float | np.floating):
+        return True
+    if isinstance(value, int | np.integer) and not isinstance(value, bool):
+        try:
+            float(value)
+        except OverflowError:
+            return True
+    return False
+
+
 def _as_number(value: Any) -> float | None:
     """A finite float from an int, float or bool (or a numpy scalar); None for anything else."""
     if isinstance(value, bool | int | float) or type(value).__module__ == "numpy":
@@ -1087,20 +1100,18 @@ class _Collector:
                 if x is not None:
                     cand.add(t, x)
                     continue
-            if type(value) is not float:
-                try:  # says precisely what is wrong with the path, if anything
-                    value = extract(msg, cand.accessors, topic=topic, topics=self.topics)  # type: ignore
-                except SelectorError as e:
-                    cand.error = (e.message, idx, lt, True)
-                    continue
-                x = _as_number(value)
-                if x is not None:
-                    cand.add(t, x)
-                    continue
-                if self.skip_bad and (value is None or is_json_constant(value)
-                                      or isinstance(value, float | np.floating)):
-                    self._skip(cand, idx, lt, _describe(value))
-                    continue
+            try:  # says precisely what is wrong with the path, if anything
+                value = extract(msg, cand.accessors, topic=topic, topics=self.topics)  # type: ignore
+            except SelectorError as e:
+                cand.error = (e.message, idx, lt, True)
+                continue
+            x = _as_number(value)
+            if x is not None:
+                cand.add(t, x)
+                continue
+            if self.skip_bad and _non_finite(value):
+                self._skip(cand, idx, lt, _describe(value))
+                continue
             where = format_message_path(topic, cand.accessors, self.topics)  # type: ignore[arg-type]
             text = f"the value at {where} is {_describe(value)}, not a finite number"
             structural = _is_structure(value) or (typed and not isinstance(value, int | float))
