@@ -516,7 +516,7 @@ def run_fit_job(job: FitJob, *, progress: Progress | None = None) -> FitResult:
         If the plant is not the helicopter, or a parameter is unknown.
     """
     from .io.atomic import atomic_output, check_not_input
-    from .io.readers import read_signals
+    from .io.readers import read_job_signals
     from .replay import load_plant_params
     from .sim.plants import get_plant
 
@@ -535,9 +535,7 @@ def run_fit_job(job: FitJob, *, progress: Progress | None = None) -> FitResult:
 
             raise OutputError("the parameter file must end in .toml", source=str(job.out))
     progress.stage(f"reading {job.log}")
-    log = read_signals(job.log, [job.measured, job.command], time_column=job.time_column,
-                       time_unit=job.time_unit, time_source=job.time_source, recover=job.recover,
-                       skip_bad=job.skip_bad)
+    log = read_job_signals(job.log, [job.measured, job.command], job)
     for note in log.notes:
         progress.info(note)
     measured, command = log.signals

@@ -286,7 +286,7 @@ def run_replay_job(job: ReplayJob, *, command_line: Sequence[str] = (),
     SelectorError
         If a setpoint is not one of the plant's axes.
     """
-    from .io.readers import read_signals
+    from .io.readers import read_job_signals
     from .sim.plants import get_plant
 
     progress = progress or NullProgress()
@@ -297,8 +297,7 @@ def run_replay_job(job: ReplayJob, *, command_line: Sequence[str] = (),
     _check_outputs(job)
     progress.stage(f"reading {job.log}")
     specs = [*job.setpoints, *job.measured]
-    log = read_signals(job.log, specs, time_column=job.time_column, time_unit=job.time_unit,
-                       time_source=job.time_source, recover=job.recover, skip_bad=job.skip_bad)
+    log = read_job_signals(job.log, specs, job)
     for note in log.notes:
         progress.info(note)
     n_sp = len(job.setpoints)

@@ -200,15 +200,14 @@ def run_filter_job(job: FilterJob, *, command_line: Sequence[str] = (),
     FilterReport
         The result and the files written.
     """
-    from .io.readers import read_signals
+    from .io.readers import read_job_signals
 
     progress = progress or NullProgress()
     say = progress.stage
     _check_outputs(job)
     say(f"reading {job.log}")
     specs = [*job.setpoints, *job.measured]
-    log = read_signals(job.log, specs, time_column=job.time_column, time_unit=job.time_unit,
-                       time_source=job.time_source, recover=job.recover, skip_bad=job.skip_bad)
+    log = read_job_signals(job.log, specs, job)
     n_sp = len(job.setpoints)
     pairs = pair_signals(log.signals[:n_sp], log.signals[n_sp:])
     say("filtering")

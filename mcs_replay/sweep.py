@@ -285,11 +285,9 @@ def _plant_axes(plant: Any, setpoint_mode: str) -> tuple[str, ...]:
 
 
 def _read(job: SweepJob, log: Path) -> Any:
-    from .io.readers import read_signals
+    from .io.readers import read_job_signals
 
-    return read_signals(log, [*job.setpoints, *job.measured], time_column=job.time_column,
-                        time_unit=job.time_unit, time_source=job.time_source, recover=job.recover,
-                        skip_bad=job.skip_bad)
+    return read_job_signals(log, [*job.setpoints, *job.measured], job)
 
 
 def _sample(job: SweepJob, log: Path, plant: Any, data: Any = None) -> _Sampled:

@@ -437,11 +437,9 @@ class _LogData:
 def _read_log(path: Path, job: TuneJob, plant: Any, axes: tuple[str, ...], setpoint_mode: str,
               rate: float) -> _LogData:
     """The log's setpoints (and measured states) held at the plant's ticks, as ``replay`` samples them."""
-    from .io.readers import read_signals
+    from .io.readers import read_job_signals
 
-    log = read_signals(path, [*job.setpoints, *job.measured], time_column=job.time_column,
-                       time_unit=job.time_unit, time_source=job.time_source, recover=job.recover,
-                       skip_bad=job.skip_bad)
+    log = read_job_signals(path, [*job.setpoints, *job.measured], job)
     for note in log.notes:
         warnings.warn(f"{path}: {note}", McsReplayWarning, stacklevel=2)
     n_sp = len(job.setpoints)

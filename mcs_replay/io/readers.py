@@ -4,13 +4,14 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Protocol
 
 from ..exceptions import InputError
 from ..signals import SignalSpec
 from . import LogFormat, LogSignals, TimeSource, TimeUnit
 
-__all__ = ["MCAP_MAGIC", "ULOG_MAGIC", "detect_format", "log_info", "numeric_fields", "read_signals",
-           "with_pairs"]
+__all__ = ["MCAP_MAGIC", "ULOG_MAGIC", "ReadOptions", "detect_format", "log_info", "numeric_fields",
+           "read_job_signals", "read_signals", "with_pairs"]
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 ULOG_MAGIC = b"ULog\x01\x12\x35"
@@ -118,6 +119,33 @@ def read_signals(path: Path, specs: Sequence[SignalSpec], *, time_column: str | 
             log = read_csv_signals(Path(path), specs, time_column=time_column, time_unit=time_unit,
                                    skip_bad=skip_bad)
     return _checked(log, specs, skip_bad)
+
+
+class ReadOptions(Protocol):
+    """How a job reads its logs: the reading options every command shares (a job dataclass has them)."""
+
+    time_column: str | None
+    time_unit: TimeUnit
+    time_source: TimeSource
+    recover: bool
+    skip_bad: bool
+
+
+def read_job_signals(path: Path, specs: Sequence[SignalSpec], options: ReadOptions) -> LogSignals:
+    """:func:`read_signals` with a job's reading options.
+
+    Parameters
+    ----------
+    path : Path
+        The log.
+    specs : sequence of SignalSpec
+        The signals to read.
+    options : ReadOptions
+        The job (``FilterJob``, ``ReplayJob``, ``SweepJob``, ``TuneJob``, ``FitJob``) whose
+        ``time_column``, ``time_unit``, ``time_source``, ``recover`` and ``skip_bad`` apply.
+    """
+    return read_signals(path, specs, time_column=options.time_column, time_unit=options.time_unit,
+                        time_source=options.time_source, recover=options.recover, skip_bad=options.skip_bad)
 
 
 def _checked(log: LogSignals, specs: Sequence[SignalSpec], skip_bad: bool) -> LogSignals:
