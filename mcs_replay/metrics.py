@@ -51,6 +51,7 @@ __all__ = [
     "open_loop_summary",
     "overshoot_pct",
     "parse_step_detection",
+    "r2_against",
     "rms",
     "score_batch",
     "scored_signals",
@@ -1243,7 +1244,8 @@ def score_batch(batch: SimBatch, plant: Any, setpoints: dict[str, np.ndarray],
                                     steps=found[axis], settle_band=settle_band)
             rows.append({"run": run.label, "axis": axis, "mode": batch.mode.value, "source": "simulated",
                          "filter": run.filter.text or run.filter.name,
-                         "gains": plant.gains(run), **m, **_row_notes(m)})
+                         "gains": plant.gains(run), **m, **_row_notes(m),
+                         "r2_recorded": r2_against(measured.get(axis), y)})
     for axis, y in measured.items():
         y = _as_1d("measured", y, t.size)
         ok = np.isfinite(y)
@@ -1255,6 +1257,33 @@ def score_batch(batch: SimBatch, plant: Any, setpoints: dict[str, np.ndarray],
             rows.append({"run": "recorded", "axis": axis, "mode": "", "source": "recorded", "filter": "",
                          "gains": {}, **m, **_row_notes(m)})
     return rows
+
+
+def r2_against(recorded: np.ndarray | None, response: np.ndarray) -> float:
+    """R² of a simulated response against the recorded one, over the ticks where both are finite.
+
+    ``1 - Σ (y - y_rec)² / Σ (y_rec - mean y_rec)²``: 1 when the run is the flight, 0 when it explains no more
+    than the recorded mean, negative when less. What says whether a replay (a twin's ``px4`` run) reproduces
+    the flight. NaN without a record, with fewer than two common ticks, or a constant record.
+
+    Parameters
+    ----------
+    recorded : numpy.ndarray or None
+        Shape (n,): the recorded state held at each tick (NaN before its first sample).
+    response : numpy.ndarray
+        Shape (n,): the run's response.
+    """
+    if recorded is None:
+        return float("nan")
+    r = np.asarray(recorded, dtype=np.float64)
+    y = np.asarray(response, dtype=np.float64)
+    ok = np.isfinite(r) & np.isfinite(y)
+    if ok.sum() < 2:
+        return float("nan")
+    sst = float(np.sum((r[ok] - r[ok].mean()) ** 2))
+    if sst == 0.0:
+        return float("nan")
+    return 1.0 - float(np.sum((y[ok] - r[ok]) ** 2)) / sst
 
 
 def _row_notes(m: Scores) -> dict[str, Any]:

@@ -231,7 +231,7 @@ def test_replay_writes_the_augmented_mcap(tmp_path):
     assert {"mcs_replay.sim.quadrotor.state", "mcs_replay.FilterOutput"} <= names
 
 
-@pytest.mark.parametrize("plant", ["helicopter", "quadrotor"])
+@pytest.mark.parametrize("plant", ["helicopter", "quadrotor", "quadrotor-rate"])
 def test_sim_channel_schemas_list_every_signal(plant):
     from mcs_replay._resources import data_dir
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
@@ -27,6 +28,7 @@ from .common import (
     StepsOpt,
     compare_mode,
     console,
+    fmt,
     signal_specs,
     step_detection,
     undefined_cell,
@@ -116,6 +118,10 @@ def _print_replay(title: str, rows: list[dict], detection: StepDetection | None 
                              "no" if m.name == "diverged" and v == 0.0 else undefined_cell(r, m.name, v))
             unit = f" [{m.unit}]" if m.unit else ""
             table.add_row(Text(f"{m.name}{unit}"), *(Text(c) for c in cells))
+        if any(math.isfinite(r.get("r2_recorded", float("nan"))) for r in mine):  # how close each run is to the flight
+            table.add_row(Text("r2_recorded [-]"), *(Text("—" if r["source"] == "recorded" else
+                                                          fmt(r.get("r2_recorded", float("nan")), 4))
+                                                     for r in mine))
         out.print(table)
         for line in undefined_notes(mine):
             out.print(Text(line))

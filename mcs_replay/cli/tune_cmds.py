@@ -1,4 +1,4 @@
-"""The identification commands: ``tune`` (gains and generator parameters) and ``fit`` (plant parameters)."""
+"""The ``tune`` command: controller gains and generator parameters that minimize a metric over logs."""
 
 from __future__ import annotations
 
@@ -31,7 +31,7 @@ from .common import (
 )
 from .config import log_command
 
-__all__ = ["fit", "tune"]
+__all__ = ["tune"]
 
 
 @log_command()
@@ -132,78 +132,3 @@ def _print_tune(report: Any) -> None:
     for line in lines:
         typer.echo(line)
     typer.echo(f"--run '{r.best_spec}'")
-
-
-@log_command()
-def fit(
-    log: Annotated[Path, typer.Argument(help="A log (MCAP, ULog or CSV) with the command and the reading.")],
-    measured: Annotated[str, typer.Option(
-        "-m", "--measured", metavar="[NAME=]SELECTOR",
-        help="The measured reading (helicopter: the normalized pot reading, e.g. angle).")],
-    command: Annotated[str, typer.Option(
-        "-u", "--command", metavar="[NAME=]SELECTOR",
-        help="The controller output sent at each tick, in [-1, 1] (eq. 25 makes it the duty).")],
-    read: ReadOptions,
-    window: Window,
-    plant: Annotated[str, typer.Option("--plant", help="The plant to fit (helicopter).")] = "helicopter",
-    params: Annotated[str | None, typer.Option(
-        "--params", metavar="NAME,...", show_default="the five below",
-        help="The parameters to fit (default: thrust_coefficient, mass_load, viscous_friction, "
-        "coulomb_friction, motor_time_constant); the others are held.")] = None,
-    out: Annotated[Path | None, typer.Option(
-        "-o", "--out", show_default="not written",
-        help="Write the fitted parameters as TOML (for --plant-params).")] = None,
-    plant_params: Annotated[Path | None, typer.Option(
-        "--plant-params", show_default="the defaults",
-        help="A TOML file: the fit's start and the values of the parameters held.")] = None,
-    segment: Annotated[float, typer.Option(
-        "--segment", metavar="S", help="Length of a multiple-shooting segment, s.")] = 0.25,
-    quiet: QuietOpt = False,
-) -> None:
-    """Identify the plant's free parameters from a log of the command sent and the reading measured.
-
-    Example: mcs-replay fit samples/helicopter_telemetry.csv --plant helicopter -m angle -u u -o heli.toml
-    """
-    from ..jobs.fit import FitJob, run_fit_job
-    from ..jobs.tune import parse_param_names
-
-    y, u = signal_specs([measured, command])
-    job = FitJob(log=log, measured=y, command=u, plant=plant,
-                 params=parse_param_names(params) if params is not None else [], plant_params=plant_params,
-                 segment_s=segment, read=read, window=window, out=out)
-    stages = Stages(quiet)
-    try:
-        result = run_fit_job(job, progress=stages)
-    finally:
-        stages.close()
-    _print_fit(log.name, result)
-
-
-def _print_fit(title: str, r: Any) -> None:
-    from rich.table import Table
-    from rich.text import Text
-
-    out = console()
-    table = Table(title=Text(f"fit — {title}: {r.n_ticks} ticks, {r.n_segments} segments"),
-                  title_justify="left")
-    for col in ("parameter", "fitted", "± std. error", "start", "default"):
-        table.add_column(Text(col), justify="left" if col == "parameter" else "right")
-    for n in r.names:
-        se = "unavailable" if n in r.stderr_notes else fmt(r.stderr[n], 2)
-        table.add_row(Text(n), Text(fmt(r.fitted[n], 6)), Text(se), Text(fmt(r.start[n], 6)),
-                      Text(fmt(r.default[n], 6)))
-    out.print(table)
-    combos = Table(title=Text("identifiable combinations"), title_justify="left")
-    for col in ("combination", "start", "fitted"):
-        combos.add_column(Text(col), justify="left" if col == "combination" else "right")
-    for name, (before, after) in r.combinations.items():
-        combos.add_row(Text(name), Text(fmt(before, 6)), Text(fmt(after, 6)))
-    out.print(combos)
-    typer.echo(f"residual RMS {r.rms:.4g} ({r.rms_lsb:.3g} LSB), R² {r.r2:.6f}; "
-               f"initial motor speed {r.initial_motor_speed:.4g} rad/s; {r.nfev} evaluations; {r.message}")
-    for a, b, c in r.correlated:
-        typer.echo(f"warning: {a} and {b} are not told apart (correlation {c:+.4f}); hold one of them")
-    for n, note in r.stderr_notes.items():
-        typer.echo(f"{n}: standard error unavailable: {note}")
-    for problem in r.problems:
-        typer.echo(f"POOR FIT: {problem}")

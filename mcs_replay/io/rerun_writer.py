@@ -564,3 +564,45 @@ def write_rrd(out_path: Path, result: PipelineResult, *, app_id: str = "mcs-repl
         series.extend(s)
         groups.append(g)
     write_recording(out_path, series, groups, app_id=app_id, recording_name=recording_name)
+
+
+_TWIN_COLORS: dict[str, Color] = {"setpoint": (150, 150, 150), "recorded rate": (31, 119, 180),
+                                  "twin rate": (255, 127, 14), "recorded command": (31, 119, 180),
+                                  "twin command": (255, 127, 14)}
+
+
+def write_twin_rrd(out_path: Path, series: Mapping[str, Mapping[str, tuple[np.ndarray, np.ndarray]]], *,
+                   title: str, start_ns: int = 0) -> None:
+    """Write a rate twin's held-out check: per axis a rate panel and a command panel, recorded vs twin.
+
+    Parameters
+    ----------
+    out_path : Path
+        The ``.rrd`` file.
+    series : Mapping
+        Axis -> name (``setpoint``, ``recorded rate``, ``twin rate``, ``recorded command``,
+        ``twin command``) -> ``(t_s, values)``, each shape (m,): s from the log's start and rad/s (rates)
+        or unit command; body frame of the log.
+    title : str
+        The recording's name.
+    start_ns : int
+        The log's start, ns on its clock (the times are logged at ``start_ns + t_s``).
+    """
+    out: list[Series] = []
+    groups: list[PanelGroup] = []
+    for axis, named in series.items():
+        panels = []
+        for kind, unit in (("rate", "rad/s"), ("command", "unit command")):
+            paths = []
+            for name, (t, v) in named.items():
+                if (kind == "rate") != (name == "setpoint" or name.endswith("rate")):
+                    continue
+                path = entity_path("twin", axis, kind, name.replace(" ", "_"))
+                out.append(Series(path=path, name=name, t_ns=start_ns + np.round(np.asarray(t) * 1e9).astype(np.int64),
+                                  values=np.asarray(v, dtype=np.float64), color=_TWIN_COLORS.get(name, (0, 0, 0)),
+                                  step=name == "setpoint"))
+                paths.append(path)
+            if paths:
+                panels.append(Panel(title=f"{axis} {kind}, {unit} (held-out part)", paths=tuple(paths)))
+        groups.append(PanelGroup(name=axis, panels=tuple(panels)))
+    write_recording(out_path, out, groups, recording_name=title)

@@ -65,6 +65,7 @@ from typing import Any
 import numpy as np
 
 from ..exceptions import InputError, McsReplayError, McsReplayWarning, SpecError
+from ..identify import RANK_TOLERANCE, standard_errors
 from ..signals import SignalSpec
 from .progress import NullProgress, Progress
 from .sampling import Sampling, sample_log
@@ -97,8 +98,6 @@ CORRELATION_LIMIT = 0.999
 POOR_FIT_R2 = 0.9
 """A fit whose R² is below this is reported as poor (the helicopter sample fits to R² 0.999998)."""
 
-RANK_TOLERANCE = 1e-10
-"""Singular values of the column-scaled Jacobian below this fraction of the largest count as zero."""
 
 _BOUND_TOLERANCE = 1e-6  # a parameter within this fraction of its bounds' span of one is "at the bound"
 
@@ -308,64 +307,6 @@ def _bounds(name: str, start: float, default: float) -> tuple[float, float]:
         ref = max(start, default, 1e-9)
         return (0.0, 100.0 * ref)
     return (start - math.pi / 2.0, start + math.pi / 2.0)
-
-
-def standard_errors(jac: np.ndarray, ssr: float, dof: int, x_scale: np.ndarray, n_params: int,
-                    at_bound: Sequence[bool] = ()) -> tuple[np.ndarray, np.ndarray, list[str | None]]:
-    """Standard errors of the first ``n_params`` unknowns from the Jacobian at the solution.
-
-    The covariance is ``σ² (JᵀJ)⁺`` with ``σ² = ssr / dof``, from the SVD of the column-scaled Jacobian
-    (its conditioning, not JᵀJ's). A parameter moved by a direction of the null space (singular
-    values below :data:`RANK_TOLERANCE` of the largest) has no standard error; nor has one at a
-    bound. Those are NaN, with the reason.
-
-    Parameters
-    ----------
-    jac : numpy.ndarray
-        Shape (n, m): d residual / d unknown, the columns already multiplied by ``x_scale``.
-    ssr : float
-        The sum of squared residuals.
-    dof : int
-        Degrees of freedom (residuals less unknowns, at least 1).
-    x_scale : numpy.ndarray
-        Shape (m,): the scale of each unknown (the covariance goes back to the unknowns' units).
-    n_params : int
-        How many of the first unknowns are parameters (the others: the segments' starts).
-    at_bound : sequence of bool
-        Per parameter, whether it ended at a bound.
-
-    Returns
-    -------
-    se : numpy.ndarray
-        Shape (n_params,): the standard errors, NaN where not available.
-    cov : numpy.ndarray
-        Shape (m, m): the covariance of every unknown (pseudo-inverse).
-    notes : list of str or None
-        Per parameter, why its standard error is not available, or None.
-    """
-    J = np.asarray(jac, dtype=np.float64)
-    _, sv, vt = np.linalg.svd(J, full_matrices=False)
-    if sv.size == 0 or not np.isfinite(sv).all() or sv[0] == 0.0:
-        keep = np.zeros(sv.shape, dtype=bool)
-    else:
-        keep = sv > sv[0] * RANK_TOLERANCE
-    cov = (vt[keep].T / sv[keep] ** 2) @ vt[keep] * (ssr / max(dof, 1)) * np.outer(x_scale, x_scale)
-    se = np.sqrt(np.clip(np.diag(cov)[:n_params], 0.0, None))
-    # directions the data do not determine: the discarded right singular vectors, and any the thin SVD
-    # does not return (more unknowns than residuals)
-    null = vt[~keep]
-    short = J.shape[1] - vt.shape[0]
-    notes: list[str | None] = []
-    flags = list(at_bound) + [False] * (n_params - len(at_bound))
-    for i in range(n_params):
-        if flags[i]:
-            notes.append("at a search bound: the linearization does not hold there")
-        elif short > 0 or (null.size and np.max(np.abs(null[:, i])) > 1e-6) or not np.any(J[:, i]):
-            notes.append("singular Jacobian: the data do not determine it")
-        else:
-            notes.append(None)
-    se = np.where([n is None for n in notes], se, np.nan)
-    return se, cov, notes
 
 
 def fit_helicopter(reading: np.ndarray, command: np.ndarray, h0: float, *,

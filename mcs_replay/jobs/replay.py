@@ -114,16 +114,17 @@ def run_replay_job(job: ReplayJob, *, command_line: Sequence[str] = (),
 
     progress = progress or NullProgress()
     plant = get_plant(job.plant)
-    setpoint_mode, axes = plant.resolve_mode(job.setpoint_mode)
+    setpoint_mode, _ = plant.resolve_mode(job.setpoint_mode)
     params = apply_kinematics(plant, load_plant_params(plant, job.plant_params), job.kinematics)
-    resolve_frame(job.frame, axes, "", (), plant.name)  # a --frame the plant has none for fails early
+    frame_axes = plant.frame_axes(setpoint_mode)  # none for a plant in the log's own frame
+    resolve_frame(job.frame, frame_axes, "", (), plant.name)  # a --frame the plant has none for fails early
     runs = build_runs(plant, job.runs)
     _check_outputs(job)
     progress.stage(f"reading {job.log}")
     sampled = sample_log(job.log, job.setpoints, job.measured, read=job.read, window=job.window, plant=plant,
                          setpoint_mode=setpoint_mode, note=progress.info)
     log, grid, named = sampled.log, sampled.grid, sampled.pairs
-    frame, frame_reason = resolve_frame(job.frame, axes, log.format.value,
+    frame, frame_reason = resolve_frame(job.frame, frame_axes, log.format.value,
                                         [s.selector for s in (*job.setpoints, *job.measured)], plant.name)
     setpoints = to_model(sampled.setpoints, frame) if frame is not None else dict(sampled.setpoints)
     measured = to_model(sampled.measured, frame) if frame is not None else dict(sampled.measured)

@@ -256,8 +256,7 @@ def _sample(job: SweepJob, log: Path, plant: Any, data: Any = None, *,
         warnings.warn(McsReplayWarning(f"{log}: {note}"), stacklevel=2)
     if plant is None:
         return sampled, None, ""
-    axes = _plant_axes(plant, job.setpoint_mode or plant.modes[0])
-    frame, reason = resolve_frame(job.frame, axes, sampled.log.format.value,
+    frame, reason = resolve_frame(job.frame, plant.frame_axes(job.setpoint_mode), sampled.log.format.value,
                                   [s.selector for s in (*job.setpoints, *job.measured)], plant.name)
     if frame is not None and to_model_frame:
         sampled = replace(sampled, setpoints=to_model(sampled.setpoints, frame),
@@ -734,7 +733,7 @@ def run_sweep_job(job: SweepJob, progress: Progress | None = None) -> SweepRepor
         from ..sim.registry import apply_kinematics, load_plant_params
 
         params = apply_kinematics(plant, load_plant_params(plant, job.plant_params), job.kinematics)
-        resolve_frame(job.frame, _plant_axes(plant, job.setpoint_mode or plant.modes[0]), "", (), plant.name)
+        resolve_frame(job.frame, plant.frame_axes(job.setpoint_mode), "", (), plant.name)
         linear = ", ".join(name for name, f in FILTERS.items() if f.linear is not None)
         for g in grids:
             if FILTERS[g.name].linear is None:

@@ -396,7 +396,7 @@ def _read_log(path: Path, job: TuneJob, plant: Any, setpoint_mode: str) -> _LogD
                          setpoint_mode=setpoint_mode,
                          note=lambda text: warnings.warn(f"{path}: {text}", McsReplayWarning, stacklevel=2))
     grid = sampled.grid
-    frame, _ = resolve_frame(job.frame, plant.resolve_mode(setpoint_mode)[1], sampled.log.format.value,
+    frame, _ = resolve_frame(job.frame, plant.frame_axes(setpoint_mode), sampled.log.format.value,
                              [s.selector for s in (*job.setpoints, *job.measured)], plant.name)
     setpoints, measured = sampled.setpoints, sampled.measured
     if frame is not None:
@@ -776,8 +776,8 @@ def run_tune_job(job: TuneJob, *, progress: Progress | None = None) -> TuneRepor
                         where="--budget")
     iterations = budget // particles
     plant = get_plant(job.plant)
-    setpoint_mode, axes = plant.resolve_mode(job.setpoint_mode)
-    resolve_frame(job.frame, axes, "", (), plant.name)  # a --frame the plant has none for fails early
+    setpoint_mode, _ = plant.resolve_mode(job.setpoint_mode)
+    resolve_frame(job.frame, plant.frame_axes(setpoint_mode), "", (), plant.name)  # fails early
     base_spec = parse_run_spec(job.run, plant.gain_docs)
     (base,) = build_runs(plant, [job.run])
     fdef = base.filter.filter

@@ -70,6 +70,9 @@ class PlantDef:
     """The parameters a job starts from before its parameter file (None: ``params_type()``). The quadrotor's
     take ``kinematics = "exact"`` (a replay of a flown log); ``reproduce`` calls the loops with the
     paper's ``QuadrotorParams()``."""
+    log_frame: bool = False
+    """The plant lives in the log's own frame (the rate twin, identified in it): no frame conversion, and
+    ``--frame`` is refused."""
 
     def resolve_mode(self, mode: str | None) -> tuple[str, tuple[str, ...]]:
         """The setpoint mode (``None``: the default) and its axes.
@@ -89,6 +92,17 @@ class PlantDef:
             raise SpecError(f"the {self.name} has no setpoint mode {mode!r} "
                             f"(modes: {', '.join(m for m in self.modes if m) or 'none'})", where="--mode")
         return mode, self.axes(mode)
+
+    def frame_axes(self, mode: str | None) -> tuple[str, ...]:
+        """The axes :func:`~mcs_replay.frames.resolve_frame` should see for a mode: none for a plant in the log's
+        own frame (:attr:`log_frame`), which converts nothing and takes no ``--frame``.
+
+        Parameters
+        ----------
+        mode : str or None
+            The setpoint mode (None: the default).
+        """
+        return () if self.log_frame else self.resolve_mode(mode)[1]
 
     def name_setpoints(self, pairs: Sequence[SignalPair], mode: str) -> dict[str, SignalPair]:
         """Assign each setpoint (and its measured state) to the plant axis it commands.
@@ -203,7 +217,39 @@ def _quadrotor() -> PlantDef:
 
 _QUAD_NOT_STATE = ("saturated",)
 
-_FACTORIES: dict[str, Callable[[], PlantDef]] = {"helicopter": _helicopter, "quadrotor": _quadrotor}
+
+def _rate_twin() -> PlantDef:
+    from ..plants.rate_twin import AXES, RateTwinParams
+    from . import rate_twin_loop as loop
+
+    def simulate(setpoints: Mapping[str, np.ndarray], h0: float, runs: Sequence[Run], *,
+                 mode: CompareMode, setpoint_mode: str, params: RateTwinParams, noise: Noise,
+                 t_ns: np.ndarray | None = None, signals: Collection[str] | None = None,
+                 initial: Mapping[str, float] | None = None) -> SimBatch:
+        return loop.simulate_rate_twin(setpoints, h0, runs, params=params, mode=mode, noise=noise, t_ns=t_ns,
+                                       initial=initial, signals=signals)
+
+    def paper_filter(name: str) -> FilterSpec:
+        return {"mcs": parse_filter_spec("mcs:ratio=0.06"),
+                "fd": parse_filter_spec("fd:tau=0")}.get(name, parse_filter_spec(name))
+
+    return PlantDef(
+        name="quadrotor-rate",
+        summary="your multicopter's rate loop: PX4's rate controller on a twin fitted from its log (fit)",
+        rate_hz=250.0, modes=("rate",), axes=lambda _mode: loop.RATE_AXES, gain_docs=dict(loop.GAIN_DOCS),
+        params_type=RateTwinParams, simulate=simulate, paper_runs=loop.paper_runs, paper_filter=paper_filter,
+        response=lambda axis: axis, reference=lambda axis: f"ref_{axis}",
+        commands=tuple(f"u_{a}" for a in AXES), command=lambda axis: f"u_{axis.removesuffix('_rate')}",
+        gains=lambda run: {"kff": loop.run_kff(run)}, signal_docs=dict(loop.SIGNALS),
+        command_limits=(-1.0, 1.0),  # the mixer's normalized range (the twin's default output_limit)
+        channels={"state": tuple(f"{a}_rate" for a in AXES),
+                  "reference": tuple(n for a in AXES for n in (f"ref_{a}_rate", f"ref_{a}_acc")),
+                  "command": tuple(n for a in AXES for n in (f"u_{a}", f"i_{a}"))},
+        log_frame=True)
+
+
+_FACTORIES: dict[str, Callable[[], PlantDef]] = {"helicopter": _helicopter, "quadrotor": _quadrotor,
+                                                 "quadrotor-rate": _rate_twin}
 PLANTS: tuple[str, ...] = tuple(_FACTORIES)
 """The registered plants' names."""
 
