@@ -244,8 +244,8 @@ def resolve_frame(given: Frame | str | None, axes: Iterable[str], log_format: st
     axes = tuple(axes)
     if not axes:  # a plant that lives in the log's own frame (the rate twin)
         if frame is not None:
-            raise SpecError(f"the {plant} lives in the log's own frame, where it was identified; drop --frame",
-                            where="--frame")
+            raise SpecError(f"the {plant} lives in the log's own frame, where it was identified; "
+                            "drop --frame", where="--frame")
         return None, f"the {plant} lives in the log's own frame"
     if not has_frame(axes):
         if frame is not None:

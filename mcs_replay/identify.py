@@ -319,7 +319,8 @@ def identify_axis(data: AxisData, h0: float, base: RateTwinParams, *, max_nfev: 
         raise InputError(f"{axis}: the recorded rate is constant on the fit part", where="-m")
     use_cmd = data.command is not None and data.command_t is not None and data.command.size >= 20
     cfit = (data.command_t < data.split_s) if use_cmd and data.command_t is not None else None
-    s_cmd = float(np.std(data.command[cfit])) if use_cmd and cfit is not None and data.command is not None else 0.0
+    s_cmd = (float(np.std(data.command[cfit]))
+             if use_cmd and cfit is not None and data.command is not None else 0.0)
     use_cmd = use_cmd and s_cmd > 0.0
     # without a command the integrator hides a constant disturbance from the rate: the bias is held at
     # the start's value (0 by default) instead of fitted
@@ -341,7 +342,8 @@ def identify_axis(data: AxisData, h0: float, base: RateTwinParams, *, max_nfev: 
     lo = np.array([math.log(_BOUNDS["gain"][0])] + [_BOUNDS[t][0] for t in PLANT_TERMS[1:]])
     hi = np.array([math.log(_BOUNDS["gain"][1])] + [_BOUNDS[t][1] for t in PLANT_TERMS[1:]])
     start = base.axis(axis)
-    z0 = np.array([math.log(start["gain"]), start["damping"], start["motor_tau"], start["delay"], start["bias"]])
+    z0 = np.array([math.log(start["gain"]), start["damping"], start["motor_tau"], start["delay"],
+                   start["bias"]])
     z_all = np.clip(z0, lo + 1e-9, hi - 1e-9)
     x_scale = np.array([1.0, 1.0, 0.01, 0.005, 10.0])[free]
     lo_f, hi_f = lo[free], hi[free]
@@ -391,7 +393,8 @@ def identify_axis(data: AxisData, h0: float, base: RateTwinParams, *, max_nfev: 
     s_sp = float(np.std(_held(data.t_s, data.setpoint, data.rate_t[fit])))
     if s_sp < MIN_EXCITATION:
         problems.append(f"{axis}: the rate setpoint barely moves on the fit part (standard deviation "
-                        f"{s_sp:.3g} rad/s, {math.degrees(s_sp):.2g}°/s; at least {MIN_EXCITATION:g} rad/s needed): "
+                        f"{s_sp:.3g} rad/s, {math.degrees(s_sp):.2g}°/s; at least {MIN_EXCITATION:g} rad/s "
+                        "needed): "
                         "a hover does not excite the loop; fly rate steps or stick sweeps on this axis")
     if not r2_h >= POOR_FIT_R2:
         problems.append(f"{axis}: held-out R² {r2_h:.3g} is below {POOR_FIT_R2}")
@@ -400,7 +403,8 @@ def identify_axis(data: AxisData, h0: float, base: RateTwinParams, *, max_nfev: 
                         f"'the setpoint, {1e3 * d:.0f} ms late' (R² {b_r2:.3g})")
     for i, k in enumerate(free):
         if at_bound[i]:
-            problems.append(f"{axis}: {PLANT_TERMS[k]} ended at a search bound ({fitted[PLANT_TERMS[k]]:.4g})")
+            problems.append(f"{axis}: {PLANT_TERMS[k]} ended at a search bound "
+                            f"({fitted[PLANT_TERMS[k]]:.4g})")
     for t, n in stderr_notes.items():
         if "singular" in n:
             problems.append(f"{axis}: {t} is not determined by the data ({n})")
@@ -409,8 +413,9 @@ def identify_axis(data: AxisData, h0: float, base: RateTwinParams, *, max_nfev: 
             continue
         if math.isfinite(se[t]) and abs(se[t]) > abs(fitted[t]):
             problems.append(f"{axis}: {t}'s standard error ({se[t]:.3g}) exceeds its value ({fitted[t]:.3g})")
-    return AxisFit(axis=axis, params={t: fitted[t] for t in PLANT_TERMS}, stderr=se, stderr_notes=stderr_notes,
-                   r2_fit=r2_fit, r2_holdout=r2_h, nrmse_holdout=nrmse_h, baseline_delay_s=d,
+    return AxisFit(axis=axis, params={t: fitted[t] for t in PLANT_TERMS}, stderr=se,
+                   stderr_notes=stderr_notes, r2_fit=r2_fit, r2_holdout=r2_h, nrmse_holdout=nrmse_h,
+                   baseline_delay_s=d,
                    baseline_r2_holdout=b_r2, baseline_nrmse_holdout=b_nrmse, n_fit=int(fit.sum()),
                    n_holdout=int(hold.sum()), command_used=use_cmd, command_r2_holdout=c_r2, nfev=nfev,
                    problems=problems)

@@ -1,4 +1,5 @@
-"""The rate-loop twin: PX4's rate controller, the identified plant, the fit on a log, replay and sweep on it."""
+"""The rate-loop twin: PX4's rate controller, the identified plant, the fit on a log, replay and sweep
+on it."""
 
 from __future__ import annotations
 
@@ -128,7 +129,7 @@ def test_gains_from_a_modern_log_scale_by_k() -> None:
 
 def test_gains_from_a_legacy_log() -> None:
     """pyulog's sample.ulg (PX4 of 2016-17): no MC_RR_INT_LIM or _K, so the legacy controller, 0.3 limit."""
-    fields, sources, notes = gains_from_px4(read_log_params(LEGACY_PARAMS))
+    fields, _sources, notes = gains_from_px4(read_log_params(LEGACY_PARAMS))
     assert fields["controller"] == "px4-legacy"
     assert fields["roll_p"] == pytest.approx(0.14) and fields["pitch_i"] == pytest.approx(0.09)
     assert fields["roll_int_lim"] == 0.3 and fields["dgyro_cutoff"] == 0.0
@@ -183,20 +184,22 @@ def test_replay_px4_run_reproduces_the_recorded_rates(synth: Path, fitted: dict,
 def test_cli_replay_and_sweep_on_the_twin(synth: Path, fitted: dict, capsys: pytest.CaptureFixture) -> None:
     twin = str(fitted["dir"] / "twin.toml")
     sel = ["-s", "roll_rate=vehicle_rates_setpoint.roll", "-m", "roll_rate=vehicle_angular_velocity.xyz[0]"]
-    r = runner.invoke(app, ["replay", str(synth), "--plant", "quadrotor-rate", "--plant-params", twin, *sel, "-q"])
+    r = runner.invoke(app, ["replay", str(synth), "--plant", "quadrotor-rate", "--plant-params", twin, *sel,
+                            "-q"])
     assert r.exit_code == 0, r.output
     assert "r2_recorded" in r.output and "px4" in r.output and "mcs" in r.output
     r = runner.invoke(app, ["sweep", str(synth), "--plant", "quadrotor-rate", "--plant-params", twin, *sel,
                             "-f", "mcs:ratio=0.02:0.5:4", "-q"])
     assert r.exit_code == 0, r.output
-    code, _, err = cli_in_process(capsys, "replay", str(synth), "--plant", "quadrotor-rate", *sel, "--frame", "ned")
+    code, _, err = cli_in_process(capsys, "replay", str(synth), "--plant", "quadrotor-rate", *sel,
+                                  "--frame", "ned")
     assert_one_line_error(code, err, "log's own frame", "drop --frame")
 
 
 def test_pure_noise_is_reported_as_not_fitting(tmp_path: Path) -> None:
     folder = write_twin_folder(tmp_path / "noise", pure_noise=True, duration_s=30.0)
-    r = runner.invoke(app, ["fit", str(folder), "--plant", "quadrotor-rate", "--json", str(tmp_path / "n.json"),
-                            "-q"])
+    r = runner.invoke(app, ["fit", str(folder), "--plant", "quadrotor-rate",
+                            "--json", str(tmp_path / "n.json"), "-q"])
     assert r.exit_code == 0, r.output
     report = json.loads((tmp_path / "n.json").read_text())
     for a in report["axes"]:
@@ -210,7 +213,8 @@ def test_a_log_without_flight_is_an_error_naming_it(tmp_path: Path, capsys: pyte
     (folder / "flight_vehicle_land_detected_0.csv").write_text("timestamp,landed\n1000000,1\n5000000,1\n")
     code, _, err = cli_in_process(capsys, "fit", str(folder), "--plant", "quadrotor-rate", "-q")
     assert_one_line_error(code, err, str(folder), "never shows the vehicle in the air", "--start/--end")
-    r = runner.invoke(app, ["fit", str(folder), "--plant", "quadrotor-rate", "--start", "2", "--end", "8", "-q"])
+    r = runner.invoke(app, ["fit", str(folder), "--plant", "quadrotor-rate", "--start", "2", "--end", "8",
+                            "-q"])
     assert r.exit_code == 0, r.output  # a window given by hand is fitted as it is
 
 
@@ -224,8 +228,8 @@ def test_never_armed_log_is_an_error(tmp_path: Path, capsys: pytest.CaptureFixtu
 
 
 def test_real_sitl_flight_is_fitted_on_its_flight_and_says_it_is_a_hover(tmp_path: Path) -> None:
-    """The SITL take-off: flown 16.7-28.1 s by its land detector, rate setpoints of 0.4°/s: nothing to identify,
-    and the fit says so instead of printing a confident twin."""
+    """The SITL take-off: flown 16.7-28.1 s by its land detector, rate setpoints of 0.4°/s: nothing to
+    identify, and the fit says so instead of printing a confident twin."""
     r = runner.invoke(app, ["fit", str(SITL), "--plant", "quadrotor-rate", "--json", str(tmp_path / "s.json"),
                             "-o", str(tmp_path / "s.toml"), "-q"])
     assert r.exit_code == 0, r.output

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import mcs_replay.cli.fit_cmd  # noqa: F401 - registers fit
+import mcs_replay.cli.fit_cmd  # registers fit
 import mcs_replay.cli.tune_cmds  # noqa: F401 - registers tune
 from mcs_replay.exceptions import SpecError
 from mcs_replay.jobs.fit import DEFAULT_FIT_PARAMS, fit_helicopter, simulate_segments

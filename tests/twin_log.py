@@ -50,9 +50,10 @@ def pilot_setpoints(n: int, h: float, rng: np.random.Generator, amplitude: float
     return out
 
 
-def write_twin_folder(folder: Path, *, duration_s: float = 60.0, ground_s: float = 2.0, rate_hz: float = 250.0,
-                      log_hz: float = 125.0, seed: int = 3, noise: float = 0.02, twin: RateTwinParams = TRUE_TWIN,
-                      pure_noise: bool = False, name: str = "flight") -> Path:
+def write_twin_folder(folder: Path, *, duration_s: float = 60.0, ground_s: float = 2.0,
+                      rate_hz: float = 250.0, log_hz: float = 125.0, seed: int = 3, noise: float = 0.02,
+                      twin: RateTwinParams = TRUE_TWIN, pure_noise: bool = False,
+                      name: str = "flight") -> Path:
     """Write the flight; return the folder.
 
     Parameters
@@ -77,9 +78,9 @@ def write_twin_folder(folder: Path, *, duration_s: float = 60.0, ground_s: float
     folder.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(seed)
     h = 1.0 / rate_hz
-    n = int(round(duration_s * rate_hz))
+    n = round(duration_s * rate_hz)
     t_us = 1_000_000 + np.round(np.arange(n) * h * 1e6).astype(np.int64)
-    g = int(round(ground_s * rate_hz))
+    g = round(ground_s * rate_hz)
     sp = pilot_setpoints(n, h, rng)
     sp[:g] = 0.0
     sp[n - g:] = 0.0
@@ -91,7 +92,7 @@ def write_twin_folder(folder: Path, *, duration_s: float = 60.0, ground_s: float
     if pure_noise:
         rate = rng.normal(0.0, 0.5, (n, 3))
         cmd = rng.normal(0.0, 0.1, (n, 3))
-    step = max(1, int(round(rate_hz / log_hz)))
+    step = max(1, round(rate_hz / log_hz))
     logged = np.arange(0, n, step)
     every2 = np.arange(0, n, 2)
     thrust = np.where((np.arange(n) >= g) & (np.arange(n) < n - g), 0.45, 0.0)

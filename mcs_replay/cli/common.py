@@ -228,7 +228,9 @@ LogsArg = Annotated[list[Path], typer.Argument(
 QuietOpt = Annotated[bool, typer.Option("--quiet", "-q", help="No progress on stderr.")]
 
 
-PlantOpt = Annotated[str, typer.Option("--plant", help="helicopter, quadrotor, or quadrotor-rate (your multicopter's rate loop: --plant-params from fit).")]
+PlantOpt = Annotated[str, typer.Option(
+    "--plant",
+    help="helicopter, quadrotor, or quadrotor-rate (your multicopter's rate loop: --plant-params from fit).")]
 SetpointModeOpt = Annotated[str | None, typer.Option(
     "--mode", metavar="position|attitude|rate", show_default="position",
     help="Quadrotor: position (setpoints x, y, z, yaw), attitude (roll, pitch, yaw, z) or rate (roll_rate, "

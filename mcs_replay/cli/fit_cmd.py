@@ -29,27 +29,30 @@ def _by_axis(texts: list[str] | None, flag: str) -> dict[str, Any]:
 
 @log_command()
 def fit(
-    log: Annotated[Path, typer.Argument(help="A log with the command and the response: MCAP, CSV, a PX4 ULog or "
-                                        "ulog2csv folder.")],
+    log: Annotated[Path, typer.Argument(
+        help="A log with the command and the response: MCAP, CSV, a PX4 ULog or ulog2csv folder.")],
     read: ReadOptions,
     window: Window,
     measured: Annotated[list[str] | None, typer.Option(
-        "-m", "--measured", metavar="[AXIS=]SELECTOR", show_default="helicopter: required; quadrotor-rate: PX4's",
+        "-m", "--measured", metavar="[AXIS=]SELECTOR",
+        show_default="helicopter: required; quadrotor-rate: PX4's",
         help="The measured response. helicopter: the normalized pot reading (e.g. angle). quadrotor-rate: "
         "the body rate of an axis, AXIS=SELECTOR, repeatable (default vehicle_angular_velocity.xyz[i], or "
         "vehicle_attitude.rollspeed... in old logs).")] = None,
     command: Annotated[list[str] | None, typer.Option(
-        "-u", "--command", metavar="[AXIS=]SELECTOR", show_default="helicopter: required; quadrotor-rate: PX4's",
+        "-u", "--command", metavar="[AXIS=]SELECTOR",
+        show_default="helicopter: required; quadrotor-rate: PX4's",
         help="The controller's output. helicopter: the command in [-1, 1] (eq. 25 makes it the duty). "
-        "quadrotor-rate: the torque command of an axis, AXIS=SELECTOR (default actuator_controls_0.control[i]; "
-        "without one the rate alone is fitted).")] = None,
+        "quadrotor-rate: the torque command of an axis, AXIS=SELECTOR (default "
+        "actuator_controls_0.control[i]; without one the rate alone is fitted).")] = None,
     setpoint: Annotated[list[str] | None, typer.Option(
         "-s", "--setpoint", metavar="AXIS=SELECTOR", show_default="vehicle_rates_setpoint.roll/pitch/yaw",
         help="quadrotor-rate: the rate setpoint of an axis, repeatable.")] = None,
     plant: Annotated[str, typer.Option("--plant", help="helicopter, or quadrotor-rate (the rate loop of "
                                        "your multicopter, from its PX4 log).")] = "helicopter",
     params: Annotated[str | None, typer.Option(
-        "--params", metavar="NAME,... | FILE", show_default="helicopter: the five below; quadrotor-rate: none",
+        "--params", metavar="NAME,... | FILE",
+        show_default="helicopter: the five below; quadrotor-rate: none",
         help="helicopter: the parameters to fit (default thrust_coefficient, mass_load, viscous_friction, "
         "coulomb_friction, motor_time_constant); the others are held. quadrotor-rate: a PX4 parameter "
         "file (ulog_params csv/octave/qgc) over the log's own parameters (the controller's gains).")] = None,
@@ -121,10 +124,11 @@ def _print_twin(title: str, r: Any) -> None:
 
     out = console()
     segs = ", ".join(f"{a:.1f}–{b:.1f} s" for a, b in r.segments_s)
-    table = Table(title=Text(f"twin — {title}: flown {segs}, held out from {r.split_s:.1f} s, {r.rate_hz:g} Hz"),
+    table = Table(title=Text(f"twin — {title}: flown {segs}, held out from {r.split_s:.1f} s, "
+                             f"{r.rate_hz:g} Hz"),
                   title_justify="left")
-    cols = ("axis", "K rad/s²", "τ_m ms", "T_d ms", "R² held out", "NRMSE", "baseline R²", "baseline delay ms",
-            "beats baseline")
+    cols = ("axis", "K rad/s²", "τ_m ms", "T_d ms", "R² held out", "NRMSE", "baseline R²",
+            "baseline delay ms", "beats baseline")
     for col in cols:
         table.add_column(Text(col), justify="left" if col == "axis" else "right")
     for a in r.axes:
@@ -133,7 +137,8 @@ def _print_twin(title: str, r: Any) -> None:
                       Text(fmt(a.nrmse_holdout, 3)), Text(fmt(a.baseline_r2_holdout, 3)),
                       Text(fmt(1e3 * a.baseline_delay_s, 3)), Text("yes" if a.beats_baseline else "NO"))
     out.print(table)
-    typer.echo(f"controller: {r.params.controller}; flight from {r.segment_reason}; body frame of the log (FRD)")
+    typer.echo(f"controller: {r.params.controller}; flight from {r.segment_reason}; "
+               "body frame of the log (FRD)")
     for a in r.axes:
         if not a.command_used:
             typer.echo(f"{a.axis}: fitted on the rate alone (the log has no torque command)")

@@ -118,7 +118,8 @@ def _print_replay(title: str, rows: list[dict], detection: StepDetection | None 
                              "no" if m.name == "diverged" and v == 0.0 else undefined_cell(r, m.name, v))
             unit = f" [{m.unit}]" if m.unit else ""
             table.add_row(Text(f"{m.name}{unit}"), *(Text(c) for c in cells))
-        if any(math.isfinite(r.get("r2_recorded", float("nan"))) for r in mine):  # how close each run is to the flight
+        # how close each run is to the flight
+        if any(math.isfinite(r.get("r2_recorded", float("nan"))) for r in mine):
             table.add_row(Text("r2_recorded [-]"), *(Text("—" if r["source"] == "recorded" else
                                                           fmt(r.get("r2_recorded", float("nan")), 4))
                                                      for r in mine))

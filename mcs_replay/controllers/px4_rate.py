@@ -80,7 +80,8 @@ def gains_from_px4(params: Mapping[str, float], axes: tuple[str, ...] = ("roll",
     fields: dict[str, float | str] = {}
     sources: dict[str, str] = {}
     notes: list[str] = []
-    modern = any(k in params for k in ("MC_RR_INT_LIM", "MC_ROLLRATE_K", "IMU_DGYRO_CUTOFF", "MC_DTERM_CUTOFF"))
+    modern = any(k in params
+                 for k in ("MC_RR_INT_LIM", "MC_ROLLRATE_K", "IMU_DGYRO_CUTOFF", "MC_DTERM_CUTOFF"))
     fields["controller"] = "px4-rate-control" if modern else "px4-legacy"
     sources["controller"] = ("MC_RR_INT_LIM / MC_ROLLRATE_K present" if modern
                              else "no MC_RR_INT_LIM or MC_ROLLRATE_K: PX4 up to v1.8")
@@ -142,7 +143,8 @@ def butterworth2(cutoff_hz: float, rate_hz: float) -> tuple[float, float, float,
     ohm = math.tan(math.pi * cutoff_hz / rate_hz)
     c = 1.0 + 2.0 * math.cos(math.pi / 4.0) * ohm + ohm * ohm
     b0 = ohm * ohm / c
-    return b0, 2.0 * b0, b0, 2.0 * (ohm * ohm - 1.0) / c, (1.0 - 2.0 * math.cos(math.pi / 4.0) * ohm + ohm * ohm) / c
+    return (b0, 2.0 * b0, b0, 2.0 * (ohm * ohm - 1.0) / c,
+            (1.0 - 2.0 * math.cos(math.pi / 4.0) * ohm + ohm * ohm) / c)
 
 
 @dataclass

@@ -598,9 +598,10 @@ def write_twin_rrd(out_path: Path, series: Mapping[str, Mapping[str, tuple[np.nd
                 if (kind == "rate") != (name == "setpoint" or name.endswith("rate")):
                     continue
                 path = entity_path("twin", axis, kind, name.replace(" ", "_"))
-                out.append(Series(path=path, name=name, t_ns=start_ns + np.round(np.asarray(t) * 1e9).astype(np.int64),
-                                  values=np.asarray(v, dtype=np.float64), color=_TWIN_COLORS.get(name, (0, 0, 0)),
-                                  step=name == "setpoint"))
+                out.append(Series(path=path, name=name,
+                                  t_ns=start_ns + np.round(np.asarray(t) * 1e9).astype(np.int64),
+                                  values=np.asarray(v, dtype=np.float64),
+                                  color=_TWIN_COLORS.get(name, (0, 0, 0)), step=name == "setpoint"))
                 paths.append(path)
             if paths:
                 panels.append(Panel(title=f"{axis} {kind}, {unit} (held-out part)", paths=tuple(paths)))

@@ -38,8 +38,8 @@ __all__ = ["DEFAULT_SOURCES", "MIN_SEGMENT_S", "TwinFit", "TwinFitJob", "flown_s
 DEFAULT_SOURCES: dict[str, dict[str, tuple[str, ...]]] = {
     "setpoint": {"roll": ("vehicle_rates_setpoint.roll",), "pitch": ("vehicle_rates_setpoint.pitch",),
                  "yaw": ("vehicle_rates_setpoint.yaw",)},
-    "measured": {a: (f"vehicle_angular_velocity.xyz[{i}]", f"vehicle_attitude.{a}speed", f"sensor_gyro.{'xyz'[i]}",
-                     f"sensor_combined.gyro_rad[{i}]")
+    "measured": {a: (f"vehicle_angular_velocity.xyz[{i}]", f"vehicle_attitude.{a}speed",
+                     f"sensor_gyro.{'xyz'[i]}", f"sensor_combined.gyro_rad[{i}]")
                  for i, a in enumerate(AXES)},
     "command": {a: (f"actuator_controls_0.control[{i}]",) for i, a in enumerate(AXES)},
 }
@@ -51,7 +51,8 @@ MIN_SEGMENT_S = 1.0
 """s: flown segments shorter than this are left out (a hop's take-off and touch-down transients)."""
 _LANDED = "vehicle_land_detected.landed"
 _ARMED = "vehicle_status.arming_state"
-_THRUST = ("vehicle_rates_setpoint.thrust_body[2]", "vehicle_rates_setpoint.thrust", "actuator_controls_0.control[3]")
+_THRUST = ("vehicle_rates_setpoint.thrust_body[2]", "vehicle_rates_setpoint.thrust",
+           "actuator_controls_0.control[3]")
 _ARMED_STATE = 2.0  # ARMING_STATE_ARMED in vehicle_status
 _FLYING_THRUST = 0.1  # |thrust| above which an armed vehicle without a land detector counts as flying
 
@@ -179,7 +180,8 @@ def flown_segments(log: Path, read: Any, start_ns: int, end_ns: int,
     except InputError:
         landed = None
     if landed is not None and len(landed):
-        segs = [s for s in _segments(landed.t_ns, landed.values < 0.5, start_ns, end_ns) if s[1] - s[0] >= min_ns]
+        segs = [s for s in _segments(landed.t_ns, landed.values < 0.5, start_ns, end_ns)
+                if s[1] - s[0] >= min_ns]
         if not segs:
             raise InputError(f"the land detector ({_LANDED}) never shows the vehicle in the air for "
                              f"{MIN_SEGMENT_S:g} s{hint}", source=str(log))
@@ -188,8 +190,8 @@ def flown_segments(log: Path, read: Any, start_ns: int, end_ns: int,
     thrust = signal(thrust_sel) if thrust_sel else None
     armed = signal(_ARMED) if have(_ARMED) else None
     if thrust is None:
-        raise InputError(f"no land detector ({_LANDED}) and no thrust setpoint ({', '.join(_THRUST)}) to find "
-                         f"the flight by{hint}", source=str(log))
+        raise InputError(f"no land detector ({_LANDED}) and no thrust setpoint ({', '.join(_THRUST)}) "
+                         f"to find the flight by{hint}", source=str(log))
     flying = np.abs(thrust.values) > _FLYING_THRUST
     reason = f"|{thrust_sel}| > {_FLYING_THRUST:g}"
     if armed is not None and len(armed):
@@ -197,8 +199,10 @@ def flown_segments(log: Path, read: Any, start_ns: int, end_ns: int,
         flying &= armed.values[i] == _ARMED_STATE
         reason += f" while {_ARMED} = armed"
         if not np.any(armed.values == _ARMED_STATE):
-            raise InputError(f"the vehicle is never armed ({_ARMED} is {', '.join(f'{v:g}' for v in np.unique(armed.values))} "
-                             f"throughout, and |{thrust_sel}| peaks at {float(np.max(np.abs(thrust.values))):.3g}): "
+            raise InputError(f"the vehicle is never armed ({_ARMED} is "
+                             f"{', '.join(f'{v:g}' for v in np.unique(armed.values))} "
+                             f"throughout, and |{thrust_sel}| peaks at "
+                             f"{float(np.max(np.abs(thrust.values))):.3g}): "
                              f"the log holds no flight{hint}", source=str(log))
     segs = [s for s in _segments(thrust.t_ns, flying, start_ns, end_ns) if s[1] - s[0] >= min_ns]
     if not segs:
@@ -224,7 +228,8 @@ def _control_rate(window_rate: float | None, params: Mapping[str, float], legacy
     if window_rate is not None:
         return float(window_rate), "--rate"
     if not legacy and "IMU_GYRO_RATEMAX" in params and float(params["IMU_GYRO_RATEMAX"]) > 0:
-        return float(params["IMU_GYRO_RATEMAX"]), "IMU_GYRO_RATEMAX (the rate controller runs at the gyro rate)"
+        return (float(params["IMU_GYRO_RATEMAX"]),
+                "IMU_GYRO_RATEMAX (the rate controller runs at the gyro rate)")
     return 250.0, "250 Hz (PX4's rate loop on the boards of the legacy firmware; --rate to change)"
 
 
@@ -258,7 +263,8 @@ def run_twin_fit_job(job: TwinFitJob, *, progress: Progress | None = None) -> Tw
         if a not in AXES:
             raise SpecError(f"unknown axis {a!r} (axes: {', '.join(AXES)})", where="--axes")
     if not (0.05 <= job.holdout <= 0.9):
-        raise SpecError(f"the held-out fraction must be within 0.05 and 0.9, got {job.holdout!r}", where="--holdout")
+        raise SpecError(f"the held-out fraction must be within 0.05 and 0.9, got {job.holdout!r}",
+                        where="--holdout")
     outs = [p for p in (job.out, job.json_out, job.rrd) if p is not None]
     for p, suffix in ((job.out, ".toml"), (job.json_out, ".json"), (job.rrd, ".rrd")):
         if p is not None:
@@ -286,7 +292,8 @@ def run_twin_fit_job(job: TwinFitJob, *, progress: Progress | None = None) -> Tw
     gain_fields, sources, notes = gains_from_px4(px4, tuple(job.axes), source=psource)
     if not any(k in px4 for k in ("MC_ROLLRATE_P", "MC_PITCHRATE_P", "MC_YAWRATE_P")):
         notes.append("the log has no rate-controller gains (MC_*RATE_P): the gains are "
-                     + ("the parameter file's" if job.plant_params else "PX4's defaults") + "; --params FILE to give them")
+                     + ("the parameter file's" if job.plant_params else "PX4's defaults")
+                     + "; --params FILE to give them")
     legacy = gain_fields.get("controller") == "px4-legacy"
     rate, rate_reason = _control_rate(job.window.rate_hz, px4, legacy)
     base = replace(base, **gain_fields, control_rate=rate)
@@ -308,11 +315,13 @@ def run_twin_fit_job(job: TwinFitJob, *, progress: Progress | None = None) -> Tw
     else:
         segs, seg_reason = flown_segments(job.log, job.read, start_ns, end_ns, available)
     h0 = 1.0 / rate
-    step_ns = int(round(h0 * 1e9))
-    t_list = [np.arange(a, b + step_ns, step_ns, dtype=np.int64) for a, b in segs]  # the last tick at or after b
+    step_ns = round(h0 * 1e9)
+    # the last tick at or after b
+    t_list = [np.arange(a, b + step_ns, step_ns, dtype=np.int64) for a, b in segs]
     t_ns = np.concatenate(t_list)
     bounds = np.cumsum([0] + [len(t) for t in t_list])
-    seg_idx = tuple((int(bounds[i]), int(bounds[i + 1])) for i in range(len(segs)) if bounds[i + 1] - bounds[i] > 2)
+    seg_idx = tuple((int(bounds[i]), int(bounds[i + 1])) for i in range(len(segs))
+                    if bounds[i + 1] - bounds[i] > 2)
     flown = sum(b - a for a, b in segs)
     # the split: the first (1 - holdout) of the flown time is fitted
     target = (1.0 - job.holdout) * flown
@@ -345,14 +354,15 @@ def run_twin_fit_job(job: TwinFitJob, *, progress: Progress | None = None) -> Tw
             for s0, s1 in segs:
                 cin |= (cmd.t_ns >= s0) & (cmd.t_ns <= s1)
             c_t, c_v = to_s(cmd.t_ns[cin]), cmd.values[cin]
-        data[a] = AxisData(a, t_s, held, to_s(ms.t_ns[inside]), ms.values[inside], seg_idx, float(to_s(split_ns)),
-                           c_t, c_v)
+        data[a] = AxisData(a, t_s, held, to_s(ms.t_ns[inside]), ms.values[inside], seg_idx,
+                           float(to_s(split_ns)), c_t, c_v)
     progress.stage("fitting")
     fits = []
     params = base
     for a in job.axes:
         progress.info(f"fitting {a}: {len(data[a].rate)} rate samples"
-                      + (f", {len(data[a].command)} command samples" if data[a].command is not None else ", no command"))
+                      + (f", {len(data[a].command)} command samples" if data[a].command is not None
+                         else ", no command"))
         try:
             f = identify_axis(data[a], h0, params)
         except InputError as e:
@@ -363,9 +373,9 @@ def run_twin_fit_job(job: TwinFitJob, *, progress: Progress | None = None) -> Tw
     sources["control_rate"] = rate_reason
     result = TwinFit(params=params, axes=tuple(fits), sources=sources,
                      streams={a: {k: v.text or v.selector for k, v in streams[a].items()} for a in job.axes},
-                     segments_s=tuple((float(to_s(a)), float(to_s(b))) for a, b in segs), segment_reason=seg_reason,
-                     split_s=float(to_s(split_ns)), rate_hz=rate, rate_reason=rate_reason, notes=notes, data=data,
-                     start_ns=log.start_ns)
+                     segments_s=tuple((float(to_s(a)), float(to_s(b))) for a, b in segs),
+                     segment_reason=seg_reason, split_s=float(to_s(split_ns)), rate_hz=rate,
+                     rate_reason=rate_reason, notes=notes, data=data, start_ns=log.start_ns)
     for note in notes:
         warnings.warn(McsReplayWarning(f"{job.log}: {note}"), stacklevel=2)
     for problem in result.problems:
@@ -479,8 +489,9 @@ def twin_json(result: TwinFit, source: str = "") -> str:
                      "stderr": {t: num(v) for t, v in a.stderr.items()},
                      "streams": result.streams.get(a.axis, {}), "problems": a.problems})
     return json.dumps({"log": source, "frame": "body frame of the log (PX4: FRD)",
-                       "segments_s": [list(s) for s in result.segments_s], "segment_reason": result.segment_reason,
-                       "split_s": result.split_s, "rate_hz": result.rate_hz, "controller": result.params.controller,
+                       "segments_s": [list(s) for s in result.segments_s],
+                       "segment_reason": result.segment_reason, "split_s": result.split_s,
+                       "rate_hz": result.rate_hz, "controller": result.params.controller,
                        "notes": result.notes, "axes": axes}, indent=2) + "\n"
 
 

@@ -40,7 +40,6 @@ the loop :mod:`mcs_replay.sim.rate_twin_loop`.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -186,7 +185,8 @@ class RateTwinParams(PlantParams):
     controller: str = "px4-rate-control"
 
     def __post_init__(self) -> None:
-        positive = [f"{a}_{t}" for a in AXES for t in ("gain", "motor_tau")] + ["output_limit", "control_rate"]
+        positive = ([f"{a}_{t}" for a in AXES for t in ("gain", "motor_tau")]
+                    + ["output_limit", "control_rate"])
         non_negative = ([f"{a}_{t}" for a in AXES for t in ("damping", "delay")]
                         + [f"{a}_{g}" for a in AXES for g in ("p", "i", "d", "ff", "int_lim")]
                         + ["dgyro_cutoff"])
@@ -212,7 +212,8 @@ MAX_DELAY = 0.25
 """s: the longest pure delay a twin may have (the loop's history buffer holds it)."""
 
 
-def discretize(gain: float, damping: float, motor_tau: float, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def discretize(gain: float, damping: float, motor_tau: float,
+               h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The exact zero-order-hold discretization of one axis over a tick.
 
     With the state ``s = (m, ω)``, ``ṡ = A s + B u_d + E b``, ``A = [[-1/τ_m, 0], [K, -a]]``,

@@ -142,7 +142,7 @@ def _twin_kernel(ref, ff, active, phi, gam, gamb, ctl, lpf, legacy, out_lim, h, 
             if not active[j]:
                 continue
             p, ki, kd, kf, ilim, bias, _g, dticks = ctl[j]
-            nd = int(math.floor(dticks))
+            nd = int(dticks)  # dticks >= 0: the floor
             fd = dticks - nd
             m = m0[b, j]
             w = w0[j]
@@ -213,7 +213,8 @@ def _prepare(setpoints: Mapping[str, np.ndarray], h0: float, runs: Sequence[Run]
              initial: Mapping[str, float] | None) -> dict:
     for name in setpoints:
         if name not in RATE_AXES:
-            raise InputError(f"{name!r} is not an axis of the twin ({', '.join(RATE_AXES)})", where="setpoints")
+            raise InputError(f"{name!r} is not an axis of the twin ({', '.join(RATE_AXES)})",
+                             where="setpoints")
     if not setpoints:
         raise InputError("no setpoint to replay", where="setpoints")
     xs = {k: np.asarray(v, dtype=np.float64) for k, v in setpoints.items()}
@@ -273,7 +274,8 @@ def _batch(s: dict, out: np.ndarray, diverged_at: np.ndarray, params: RateTwinPa
             s["ref"][:, j] = np.nan
             s["acc"][:, j] = np.nan
         for name, arr in ((f"{a}_rate", out[:, j, 0]), (f"ref_{a}_rate", s["ref"][:, j]),
-                          (f"ref_{a}_acc", s["acc"][:, j]), (f"u_{a}", out[:, j, 1]), (f"i_{a}", out[:, j, 2])):
+                          (f"ref_{a}_acc", s["acc"][:, j]), (f"u_{a}", out[:, j, 1]),
+                          (f"i_{a}", out[:, j, 2])):
             if signals is None or name in signals:
                 sig[name] = np.ascontiguousarray(arr)
     return SimBatch(s["t"], s["runs"], s["mode"], sig, diverged_at,
@@ -417,5 +419,6 @@ def closed_loop_axis(setpoint: np.ndarray, h0: float, params: RateTwinParams, ax
     div = np.full(1, -1, dtype=np.int64)
     zeros = np.zeros((n, 3))
     _twin_kernel(ref, ff, active, arr["phi"], arr["gam"], arr["gamb"], arr["ctl"], arr["lpf"],
-                 params.controller == "px4-legacy", params.output_limit, h0, m0, i0, w0, zeros, zeros, out, div)
+                 params.controller == "px4-legacy", params.output_limit, h0, m0, i0, w0, zeros, zeros, out,
+                 div)
     return out[0, j, 0], out[0, j, 1]

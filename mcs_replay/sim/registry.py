@@ -94,8 +94,8 @@ class PlantDef:
         return mode, self.axes(mode)
 
     def frame_axes(self, mode: str | None) -> tuple[str, ...]:
-        """The axes :func:`~mcs_replay.frames.resolve_frame` should see for a mode: none for a plant in the log's
-        own frame (:attr:`log_frame`), which converts nothing and takes no ``--frame``.
+        """The axes :func:`~mcs_replay.frames.resolve_frame` should see for a mode: none for a plant in the
+        log's own frame (:attr:`log_frame`), which converts nothing and takes no ``--frame``.
 
         Parameters
         ----------
