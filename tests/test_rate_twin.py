@@ -29,6 +29,7 @@ from .twin_log import PX4_PARAMS, TRUE_TWIN, write_twin_folder
 ROOT = Path(__file__).resolve().parents[1]
 SITL = ROOT / "samples" / "px4_takeoff_sitl.ulg"
 LEGACY_PARAMS = ROOT / "tests" / "data" / "px4_sample_params" / "sample_rate_params.csv"
+BENCH = ROOT / "samples" / "px4_bench_sample"  # pyulog's sample.ulg, first 10 s: never armed
 runner = CliRunner()
 
 # the tolerances the fit must recover TRUE_TWIN's terms within, on the 60 s synthetic flight (gyro noise
@@ -175,6 +176,8 @@ def test_replay_px4_run_reproduces_the_recorded_rates(synth: Path, fitted: dict,
     report = run_replay_job(job)
     rows = {(r["run"], r["axis"]): r for r in report.rows}
     assert {r["run"] for r in report.rows} == {"px4", "mcs", "recorded"}
+    assert "twin twin.toml, fitted to synth: held out, roll R²" in rows[("px4", "roll_rate")]["plant_params"]
+    assert "beats the baseline" in rows[("px4", "roll_rate")]["plant_params"]
     for a in AXES:
         assert rows[("px4", f"{a}_rate")]["r2_recorded"] >= 0.99
         assert math.isfinite(rows[("mcs", f"{a}_rate")]["iae"])
@@ -240,7 +243,8 @@ def test_real_sitl_flight_is_fitted_on_its_flight_and_says_it_is_a_hover(tmp_pat
     assert all(any("barely moves" in p for p in a["problems"]) for a in report["axes"])
     assert all(a["streams"]["measured"] == f"vehicle_angular_velocity.xyz[{i}]"
                for i, a in enumerate(report["axes"]))
-    assert "no torque command" in r.output  # the SITL log records actuator_motors only
+    # this PX4 (v1.14) logs the rate controller's output as vehicle_torque_setpoint
+    assert all(a["streams"]["command"] == f"vehicle_torque_setpoint.xyz[{i}]" for i, a in enumerate(report["axes"]))
 
 
 def test_identify_axis_refuses_too_little_data() -> None:
@@ -255,3 +259,21 @@ def test_registry_entry() -> None:
     assert p.axes("rate") == ("roll_rate", "pitch_rate", "yaw_rate")
     assert p.frame_axes(None) == ()
     assert [r.label for r in p.paper_runs()] == ["px4", "mcs"]
+
+
+def test_real_bench_log_is_never_armed_and_its_motors_were_off(tmp_path: Path,
+                                                                 capsys: pytest.CaptureFixture) -> None:
+    """pyulog's sample.ulg (the one real log with actuator_controls_0): refused as no flight; fitted by hand
+    (--start/--end) on the legacy controller with the command, and said to be meaningless: thrust 0."""
+    code, _, err = cli_in_process(capsys, "fit", str(BENCH), "--plant", "quadrotor-rate", "-q")
+    assert_one_line_error(code, err, "never armed", "arming_state is 0 throughout", "--start/--end")
+    code, out, err = cli_in_process(capsys, "fit", str(BENCH), "--plant", "quadrotor-rate", "--start", "0",
+                                    "--end", "8", "--json", str(tmp_path / "b.json"), "-q")
+    assert code == 0, err
+    report = json.loads((tmp_path / "b.json").read_text())
+    assert report["controller"] == "px4-legacy" and report["segment_reason"] == "--start/--end"
+    assert any("motors were not running" in p for p in report["problems"])
+    assert "POOR FIT: |vehicle_rates_setpoint.thrust| stays below" in out
+    for i, a in enumerate(report["axes"]):
+        assert a["command_used"] and a["streams"]["command"] == f"actuator_controls_0.control[{i}]"
+        assert a["streams"]["measured"] == f"vehicle_attitude.{a['axis']}speed"

@@ -44,7 +44,8 @@ def fit(
         show_default="helicopter: required; quadrotor-rate: PX4's",
         help="The controller's output. helicopter: the command in [-1, 1] (eq. 25 makes it the duty). "
         "quadrotor-rate: the torque command of an axis, AXIS=SELECTOR (default "
-        "actuator_controls_0.control[i]; without one the rate alone is fitted).")] = None,
+        "actuator_controls_0.control[i] or vehicle_torque_setpoint.xyz[i]; without one the rate alone is "
+        "fitted).")] = None,
     setpoint: Annotated[list[str] | None, typer.Option(
         "-s", "--setpoint", metavar="AXIS=SELECTOR", show_default="vehicle_rates_setpoint.roll/pitch/yaw",
         help="quadrotor-rate: the rate setpoint of an axis, repeatable.")] = None,

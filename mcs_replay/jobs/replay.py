@@ -145,6 +145,9 @@ def run_replay_job(job: ReplayJob, *, command_line: Sequence[str] = (),
     t_s = (grid.t_ns - grid.t_ns[0]) / 1e9
     rows = score_batch(batch, plant, setpoints, measured, t_s, detection=job.step_detection)
     model = model_fields(batch, setpoint_mode, frame)
+    if job.plant_params is not None and plant.params_note is not None:  # the twin: which, and how good
+        model["plant_params"] = plant.params_note(job.plant_params)
+        progress.info(model["plant_params"])
     rows = [{**r, **model} for r in rows]
     written: list[Path] = []
     if job.table is not None:

@@ -41,11 +41,13 @@ DEFAULT_SOURCES: dict[str, dict[str, tuple[str, ...]]] = {
     "measured": {a: (f"vehicle_angular_velocity.xyz[{i}]", f"vehicle_attitude.{a}speed",
                      f"sensor_gyro.{'xyz'[i]}", f"sensor_combined.gyro_rad[{i}]")
                  for i, a in enumerate(AXES)},
-    "command": {a: (f"actuator_controls_0.control[{i}]",) for i, a in enumerate(AXES)},
+    "command": {a: (f"actuator_controls_0.control[{i}]", f"vehicle_torque_setpoint.xyz[{i}]")
+                for i, a in enumerate(AXES)},
 }
-"""Per stream and axis, the PX4 selectors tried in order (old PX4: ``vehicle_attitude.rollspeed``;
-newer: ``vehicle_angular_velocity.xyz``). Newer logs that record only ``actuator_motors`` (after the mixer)
-are fitted on the rate alone."""
+"""Per stream and axis, the PX4 selectors tried in order (old PX4: ``vehicle_attitude.rollspeed`` and
+``actuator_controls_0``; newer: ``vehicle_angular_velocity.xyz`` and ``vehicle_torque_setpoint.xyz``, the
+rate controller's output since v1.13). Logs that record only ``actuator_motors`` (after the mixer) are
+fitted on the rate alone: the mixer is not inverted."""
 
 MIN_SEGMENT_S = 1.0
 """s: flown segments shorter than this are left out (a hop's take-off and touch-down transients)."""
@@ -113,11 +115,13 @@ class TwinFit:
     """The streams each axis was fitted on (for the recording)."""
     start_ns: int = 0
     """The log's start, ns on its clock (every time above counts from it)."""
+    log_problems: list[str] = field(default_factory=list)
+    """Why no axis can fit, found in the log itself (the motors not running)."""
 
     @property
     def problems(self) -> list[str]:
-        """Every axis's problems."""
-        return [p for a in self.axes for p in a.problems]
+        """The log's problems, then every axis's."""
+        return [*self.log_problems, *(p for a in self.axes for p in a.problems)]
 
 
 def _segments(t_ns: np.ndarray, flying: np.ndarray, start_ns: int, end_ns: int) -> list[tuple[int, int]]:
@@ -208,6 +212,24 @@ def flown_segments(log: Path, read: Any, start_ns: int, end_ns: int,
     if not segs:
         raise InputError(f"no flight found ({reason} for {MIN_SEGMENT_S:g} s){hint}", source=str(log))
     return segs, reason
+
+
+def _motors_off(log: Path, read: Any, segs: Sequence[tuple[int, int]],
+                available: Mapping[str, Sequence[str]]) -> str:
+    """A note if the thrust stayed near zero over every segment fitted (the motors did not run), else ``""``."""
+    from ..io.readers import read_signals
+
+    sel = next((s for s in _THRUST if any(s in f for f in available.values())), None)
+    if sel is None:
+        return ""
+    thrust = read_signals(log, [parse_signal_spec(sel)], read).signals[0]
+    inside = np.zeros(len(thrust), dtype=bool)
+    for a, b in segs:
+        inside |= (thrust.t_ns >= a) & (thrust.t_ns <= b)
+    if not inside.any() or float(np.max(np.abs(thrust.values[inside]))) >= _FLYING_THRUST / 2:
+        return ""
+    return (f"|{sel}| stays below {_FLYING_THRUST / 2:g} over the part fitted: the motors were not running, "
+            "so the command did nothing to the rate and no twin can come from it")
 
 
 def _choose(kind: str, axis: str, given: Mapping[str, SignalSpec], available: Mapping[str, Sequence[str]],
@@ -334,6 +356,7 @@ def run_twin_fit_job(job: TwinFitJob, *, progress: Progress | None = None) -> Tw
         acc += b - a
     to_s = lambda t: (np.asarray(t, dtype=np.int64) - log.start_ns) / 1e9  # noqa: E731
     t_s = to_s(t_ns)
+    motors_off = _motors_off(job.log, job.read, segs, available)
     progress.info(f"flown: {', '.join(f'{to_s(a):.1f}–{to_s(b):.1f} s' for a, b in segs)} ({seg_reason}); "
                   f"held out from {to_s(split_ns):.1f} s; controller at {rate:g} Hz ({rate_reason})")
     data: dict[str, AxisData] = {}
@@ -375,7 +398,8 @@ def run_twin_fit_job(job: TwinFitJob, *, progress: Progress | None = None) -> Tw
                      streams={a: {k: v.text or v.selector for k, v in streams[a].items()} for a in job.axes},
                      segments_s=tuple((float(to_s(a)), float(to_s(b))) for a, b in segs),
                      segment_reason=seg_reason, split_s=float(to_s(split_ns)), rate_hz=rate,
-                     rate_reason=rate_reason, notes=notes, data=data, start_ns=log.start_ns)
+                     rate_reason=rate_reason, notes=notes, data=data, start_ns=log.start_ns,
+                     log_problems=[motors_off] if motors_off else [])
     for note in notes:
         warnings.warn(McsReplayWarning(f"{job.log}: {note}"), stacklevel=2)
     for problem in result.problems:
@@ -492,7 +516,8 @@ def twin_json(result: TwinFit, source: str = "") -> str:
                        "segments_s": [list(s) for s in result.segments_s],
                        "segment_reason": result.segment_reason, "split_s": result.split_s,
                        "rate_hz": result.rate_hz, "controller": result.params.controller,
-                       "notes": result.notes, "axes": axes}, indent=2) + "\n"
+                       "notes": result.notes, "problems": result.log_problems, "axes": axes},
+                      indent=2) + "\n"
 
 
 def _write_rrd(path: Path, result: TwinFit, h0: float, name: str) -> None:

@@ -70,6 +70,9 @@ class PlantDef:
     """The parameters a job starts from before its parameter file (None: ``params_type()``). The quadrotor's
     take ``kinematics = "exact"`` (a replay of a flown log); ``reproduce`` calls the loops with the
     paper's ``QuadrotorParams()``."""
+    params_note: Callable[[Path], str] | None = None
+    """``params_note(path) -> str``: one line on a parameter file for the outputs of a replay that loads it
+    (the twin's: its log and held-out figures); None: nothing to say."""
     log_frame: bool = False
     """The plant lives in the log's own frame (the rate twin, identified in it): no frame conversion, and
     ``--frame`` is refused."""
@@ -245,7 +248,26 @@ def _rate_twin() -> PlantDef:
         channels={"state": tuple(f"{a}_rate" for a in AXES),
                   "reference": tuple(n for a in AXES for n in (f"ref_{a}_rate", f"ref_{a}_acc")),
                   "command": tuple(n for a in AXES for n in (f"u_{a}", f"i_{a}"))},
-        log_frame=True)
+        log_frame=True, params_note=_twin_note)
+
+
+def _twin_note(path: Path) -> str:
+    """The twin file's name, the log it was fitted to and its held-out figures per axis."""
+    try:
+        data = tomllib.loads(Path(path).read_text())
+    except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError):
+        return f"twin {Path(path).name}"
+    first = Path(path).read_text().splitlines()[0] if Path(path).stat().st_size else ""
+    source = first.split(" to ", 1)[1] if " to " in first else "?"
+    parts = []
+    for axis, v in (data.get("validation") or {}).items():
+        if isinstance(v, dict) and "r2_holdout" in v:
+            verdict = "beats" if v.get("beats_baseline") else "does NOT beat"
+            parts.append(f"{axis} R² {float(v['r2_holdout']):.3g} ({verdict} the baseline's "
+                         f"{float(v.get('baseline_r2_holdout', float('nan'))):.3g})")
+    if not parts:
+        return f"twin {Path(path).name}: no validation figures (not written by fit --plant quadrotor-rate)"
+    return f"twin {Path(path).name}, fitted to {source}: held out, {'; '.join(parts)}"
 
 
 _FACTORIES: dict[str, Callable[[], PlantDef]] = {"helicopter": _helicopter, "quadrotor": _quadrotor,
