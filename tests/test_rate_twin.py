@@ -244,7 +244,8 @@ def test_real_sitl_flight_is_fitted_on_its_flight_and_says_it_is_a_hover(tmp_pat
     assert all(a["streams"]["measured"] == f"vehicle_angular_velocity.xyz[{i}]"
                for i, a in enumerate(report["axes"]))
     # this PX4 (v1.14) logs the rate controller's output as vehicle_torque_setpoint
-    assert all(a["streams"]["command"] == f"vehicle_torque_setpoint.xyz[{i}]" for i, a in enumerate(report["axes"]))
+    assert all(a["streams"]["command"] == f"vehicle_torque_setpoint.xyz[{i}]"
+               for i, a in enumerate(report["axes"]))
 
 
 def test_identify_axis_refuses_too_little_data() -> None:

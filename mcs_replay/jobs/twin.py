@@ -216,7 +216,8 @@ def flown_segments(log: Path, read: Any, start_ns: int, end_ns: int,
 
 def _motors_off(log: Path, read: Any, segs: Sequence[tuple[int, int]],
                 available: Mapping[str, Sequence[str]]) -> str:
-    """A note if the thrust stayed near zero over every segment fitted (the motors did not run), else ``""``."""
+    """A problem if the thrust stayed near zero over every segment fitted (the motors did not run), else
+    ``""``."""
     from ..io.readers import read_signals
 
     sel = next((s for s in _THRUST if any(s in f for f in available.values())), None)
