@@ -2,17 +2,21 @@
 
 from __future__ import annotations
 
+import http.server
 import shutil
 import socket
 import sys
+import threading
 import time
 from dataclasses import replace
 
 import pytest
 
 import mcs_replay.cli.sweep_cmds
-import mcs_replay.cli.tune_cmds  # noqa: F401 - registers the commands
-from mcs_replay.jobs.executor import CONNECT_TIMEOUT_S, InlineExecutor, ProcessExecutor
+import mcs_replay.cli.tune_cmds  # registers the commands
+import mcs_replay.jobs.executor
+from mcs_replay.exceptions import SpecError
+from mcs_replay.jobs.executor import CONNECT_TIMEOUT_S, InlineExecutor, ProcessExecutor, _client_within
 from mcs_replay.jobs.sweep import SweepJob, run_sweep_job
 from mcs_replay.jobs.tune import TuneJob, parse_bounds, run_tune_job
 from mcs_replay.signals import parse_signal_spec
@@ -150,3 +154,95 @@ def test_without_the_extra_cluster_says_how_to_install_it(capsys, monkeypatch):
     code, _, err = cli(capsys, "sweep", str(HELI), "-s", "setpoint", "-f", "mcs", "-q",
                        "--cluster", "tcp://127.0.0.1:8786")
     assert_one_line_error(code, err, "--cluster", "pip install 'mcs-replay[cluster]'")
+
+
+# --- what is not a Dask scheduler: one line, exit 2, within the timeout (issue 14) ------------------------
+
+class _Silent:
+    """A TCP port that accepts connections and never says a word."""
+
+    def __init__(self) -> None:
+        self.sock = socket.create_server(("127.0.0.1", 0))
+        self.port = self.sock.getsockname()[1]
+        self.conns: list[socket.socket] = []
+        self.thread = threading.Thread(target=self._accept, daemon=True)
+        self.thread.start()
+
+    def _accept(self) -> None:
+        while True:
+            try:
+                conn, _ = self.sock.accept()
+            except OSError:  # closed
+                return
+            self.conns.append(conn)
+
+    def close(self) -> None:
+        self.sock.close()
+        for c in self.conns:
+            c.close()
+
+
+class _Banner(_Silent):
+    """A TCP port that answers every connection at once with an HTTP error (as many services do)."""
+
+    def _accept(self) -> None:
+        while True:
+            try:
+                conn, _ = self.sock.accept()
+            except OSError:
+                return
+            self.conns.append(conn)
+            conn.sendall(b"HTTP/1.1 400 Bad Request\r\nContent-Length: 0\r\n\r\n")
+
+
+class _Http:
+    """Python's own HTTP server, in a thread (it waits for a request line before it answers)."""
+
+    def __init__(self) -> None:
+        self.server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), http.server.SimpleHTTPRequestHandler)
+        self.port = self.server.server_address[1]
+        self.thread = threading.Thread(target=self.server.serve_forever, daemon=True)
+        self.thread.start()
+
+    def close(self) -> None:
+        self.server.shutdown()
+        self.server.server_close()
+
+
+@pytest.fixture(params=["http", "silent", "banner"])
+def not_a_scheduler(request, monkeypatch):
+    monkeypatch.setattr(mcs_replay.jobs.executor, "CONNECT_TIMEOUT_S", 1.0)
+    server = {"http": _Http, "silent": _Silent, "banner": _Banner}[request.param]()
+    yield request.param, server.port
+    server.close()
+
+
+@pytest.mark.parametrize("command", ["sweep", "tune"])
+def test_a_port_that_is_not_a_dask_scheduler_is_one_line_within_the_timeout(capsys, command, not_a_scheduler):
+    kind, port = not_a_scheduler
+    extra = ["-f", "mcs"] if command == "sweep" else ["--plant", "helicopter", "--params", "kp", "--end", "1"]
+    code, _, err = cli(capsys, command, str(HELI), "-s", "setpoint", "-q", *extra,
+                       "--cluster", f"tcp://127.0.0.1:{port}")  # before the fix: hung (silent, http)
+    expected = ("answers, but not as a Dask scheduler (its first bytes: b'HTTP/1.1'" if kind == "banner" else
+                "within 1 s (something accepts connections there but does not speak Dask's protocol)")
+    assert_one_line_error(code, err, "--cluster", f"tcp://127.0.0.1:{port}", expected)
+    assert "MemoryError" not in err
+
+
+def test_a_scheduler_that_never_finishes_connecting_is_cut_off_at_the_timeout(monkeypatch):
+    # past the probe (tls://, ws://, or a scheduler that stalls after its handshake): the backstop
+    release, closed = threading.Event(), threading.Event()
+
+    class Stalls:
+        def __init__(self, *args: object, **kwargs: object) -> None:
+            release.wait()
+
+        def close(self) -> None:
+            closed.set()
+
+    try:
+        with pytest.raises(SpecError, match=r"did not finish connecting within 0\.1 s"):
+            _client_within(Stalls, "tls://127.0.0.1:1", 0.1, time.monotonic() + 0.1)
+    finally:
+        release.set()
+    assert closed.wait(30)  # a client that connects after all is closed, not leaked

@@ -21,6 +21,10 @@ so cluster workers need mcs-replay installed but not the logs.
 from __future__ import annotations
 
 import re
+import socket
+import struct
+import threading
+import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -227,6 +231,107 @@ def _worker_version() -> str:
     return __version__
 
 
+_HANDSHAKE_MAX = 1 << 20
+"""A Dask scheduler's first message (its handshake: compression, Python and pickle versions) is a few
+hundred bytes; a length above this is something else talking (an HTTP or SSH server's first bytes)."""
+
+
+def _recv_exactly(sock: socket.socket, n: int, deadline: float) -> bytes:
+    """``n`` bytes from ``sock`` before ``deadline`` (``time.monotonic``); fewer if the peer closes."""
+    chunks, got = [], 0
+    while got < n:
+        sock.settimeout(max(1e-3, deadline - time.monotonic()))
+        chunk = sock.recv(n - got)  # socket.timeout (a TimeoutError) once the deadline passes
+        if not chunk:
+            break
+        chunks.append(chunk)
+        got += len(chunk)
+    return b"".join(chunks)
+
+
+def _probe_scheduler(host: str, port: int, text: str, timeout: float, deadline: float) -> None:
+    """Check that a Dask scheduler speaks at ``host:port`` before a :class:`distributed.Client` connects.
+
+    Dask's own connect waits without a limit for the scheduler's handshake once TCP is up, and reads
+    whatever comes first as a frame length (an HTTP server's ``HTTP/1.1`` is 3.5 EiB). A scheduler writes
+    its handshake as soon as it accepts: here it is read with a deadline and its length checked, then
+    the same handshake is written back (the protocol is symmetric) so the scheduler sees a well-formed
+    connection that closes, not a failed handshake.
+
+    Raises
+    ------
+    SpecError
+        If nothing listens, the peer says nothing in time, or what it says is not a Dask handshake.
+    """
+    where = "--cluster"
+    try:
+        sock = socket.create_connection((host, port), timeout=max(1e-3, deadline - time.monotonic()))
+    except OSError as e:
+        reason = "nothing listens there" if isinstance(e, ConnectionRefusedError) else type(e).__name__
+        raise SpecError(f"no Dask scheduler answers at {text} within {timeout:g} s ({reason})",
+                        where=where) from None
+    with sock:
+        try:
+            head = _recv_exactly(sock, 8, deadline)
+            if len(head) < 8:
+                raise SpecError(f"{text} closed the connection without a word: not a Dask scheduler",
+                                where=where)
+            (size,) = struct.unpack("Q", head)  # Dask's TCP framing: a native uint64 byte count, the bytes
+            if not 0 < size <= _HANDSHAKE_MAX:
+                raise SpecError(f"{text} answers, but not as a Dask scheduler (its first bytes: {head!r}...)",
+                                where=where)
+            body = _recv_exactly(sock, size, deadline)
+            if len(body) < size:
+                raise SpecError(f"{text} closed the connection mid-handshake: not a Dask scheduler",
+                                where=where)
+            sock.settimeout(max(1e-3, deadline - time.monotonic()))
+            sock.sendall(head + body)
+        except TimeoutError:
+            raise SpecError(f"no Dask scheduler answers at {text} within {timeout:g} s (something accepts "
+                            "connections there but does not speak Dask's protocol)", where=where) from None
+        except OSError as e:
+            raise SpecError(f"no Dask scheduler answers at {text} ({type(e).__name__}: {e})",
+                            where=where) from None
+
+
+def _client_within(client_class: Any, text: str, timeout: float, deadline: float) -> Any:
+    """A :class:`distributed.Client` connected to ``text``, or a one-line error once ``deadline`` passes.
+
+    The client is made in a daemon thread: whatever the peer does, this returns about ``timeout`` seconds
+    after the start (a client still connecting then is left to its thread, and closed if it ever connects).
+    """
+    where = "--cluster"
+    box: dict[str, Any] = {}
+    lock = threading.Lock()
+
+    def connect() -> None:
+        try:
+            result = ("client", client_class(text, timeout=timeout, set_as_default=False))
+        except BaseException as e:  # handed to the caller
+            result = ("error", e)
+        with lock:
+            box[result[0]] = result[1]
+            late = box.get("late", False)
+        if late and result[0] == "client":
+            result[1].close()
+
+    thread = threading.Thread(target=connect, name="mcs-replay-cluster-connect", daemon=True)
+    thread.start()
+    thread.join(max(0.0, deadline - time.monotonic()) + 2.0)  # Dask's own timeout first, this a backstop
+    with lock:
+        if not box:
+            box["late"] = True
+            raise SpecError(f"the Dask scheduler at {text} did not finish connecting within {timeout:g} s",
+                            where=where)
+    error = box.get("error")
+    if error is None:
+        return box["client"]
+    if isinstance(error, (OSError, TimeoutError, ValueError, MemoryError)):
+        raise SpecError(f"no Dask scheduler answers at {text} within {timeout:g} s ({type(error).__name__})",
+                        where=where) from None
+    raise error
+
+
 def connect_cluster(address: str, timeout: float = CONNECT_TIMEOUT_S) -> DaskExecutor:
     """Connect to the Dask scheduler at ``address``; fail within about ``timeout`` seconds.
 
@@ -263,11 +368,10 @@ def connect_cluster(address: str, timeout: float = CONNECT_TIMEOUT_S) -> DaskExe
                         where=where)
     if m["scheme"] is None:
         text = f"tcp://{text}"
-    try:
-        client = Client(text, timeout=timeout, set_as_default=False)
-    except (OSError, TimeoutError, ValueError) as e:
-        raise SpecError(f"no Dask scheduler answers at {text} within {timeout:g} s ({type(e).__name__})",
-                        where=where) from None
+    deadline = time.monotonic() + timeout
+    if (m["scheme"] or "tcp") == "tcp":
+        _probe_scheduler(m["host"].strip("[]"), int(m["port"]), text, timeout, deadline)
+    client = _client_within(Client, text, timeout, deadline)
     try:
         try:
             client.wait_for_workers(1, timeout=timeout)
@@ -310,7 +414,7 @@ def make_executor(workers: int, cluster: str | None = None) -> Executor:
         If the cluster cannot be used (:func:`connect_cluster`).
     """
     if cluster is not None:
-        return connect_cluster(cluster)
+        return connect_cluster(cluster, CONNECT_TIMEOUT_S)  # read here: tests shorten it
     if workers > 1:
         return ProcessExecutor(workers)
     return InlineExecutor()
