@@ -25,13 +25,17 @@ import socket
 import struct
 import threading
 import time
+import warnings
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from ..exceptions import SpecError
+from ..exceptions import McsReplayError, McsReplayWarning, SpecError
 
 __all__ = [
     "CONNECT_TIMEOUT_S",
+    "CRASH_HOOK",
+    "DASK_RETRIES",
+    "POOL_RESTARTS",
     "DaskExecutor",
     "Executor",
     "InlineExecutor",
@@ -43,9 +47,64 @@ __all__ = [
 CONNECT_TIMEOUT_S = 5.0
 """How long ``--cluster`` waits for the scheduler to answer (and for a first worker), s."""
 
+DASK_RETRIES = 2
+"""How many times Dask reruns a piece that failed with an unexpected error (``retries`` of each submit).
+
+A piece whose worker died is rerun by the scheduler itself (up to its
+``distributed.scheduler.allowed-failures``, 3 by default); an error of the input (a
+:class:`~mcs_replay.exceptions.McsReplayError`) is not retried: it would fail the same way again. Pieces
+whose shared data went with a worker are rerun as often, after the data is sent again."""
+
+POOL_RESTARTS = 2
+"""How many times a ``--jobs`` pool whose worker process died (killed, out of memory) is restarted, its
+unfinished pieces resubmitted, before the run gives up."""
+
+CRASH_HOOK = "MCS_REPLAY_TEST_CRASH_ONCE"
+"""Test hook, an environment variable ``INDEX:MARKER``: the worker that starts piece ``INDEX`` of a map
+exits at once (``os._exit``) if it can create the file ``MARKER`` -- so once, the first time.
+Unset: nothing."""
+
 _ADDRESS = re.compile(r"^(?:(?P<scheme>[a-z][a-z0-9+.-]*)://)?(?P<host>\[[0-9a-fA-F:.]+\]|[^\s/:\[\]]+)"
                       r":(?P<port>\d{1,5})$")
 _SCHEMES = ("tcp", "tls", "ws", "wss")
+
+
+class _Failed:
+    """A piece's :class:`~mcs_replay.exceptions.McsReplayError` as a value (so Dask does not retry it)."""
+
+    def __init__(self, error: McsReplayError) -> None:
+        self.error = error
+
+
+def _crash_hook(index: int) -> None:
+    import os
+
+    hook = os.environ.get(CRASH_HOOK)
+    if not hook:
+        return
+    at, _, marker = hook.partition(":")
+    if int(at) != index:
+        return
+    try:
+        os.close(os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+    except FileExistsError:
+        return
+    os._exit(70)  # the worker process dies mid-run, as a killed one does
+
+
+def _run_piece(fn: Callable[..., Any], index: int, args: tuple[Any, ...]) -> Any:
+    """``fn(*args)`` on a worker; an error of the input comes back as a :class:`_Failed` value."""
+    _crash_hook(index)
+    try:
+        return fn(*args)
+    except McsReplayError as e:
+        return _Failed(e)
+
+
+def _result(value: Any) -> Any:
+    if isinstance(value, _Failed):
+        raise value.error
+    return value
 
 
 class Executor:
@@ -133,8 +192,9 @@ class ProcessExecutor(Executor):
         # and do not re-run the main module (``python -m mcs_replay`` has no ``__main__`` guard). Elsewhere:
         # spawn.
         method = "fork" if sys.platform.startswith("linux") else "spawn"
-        self._pool = ProcessPoolExecutor(max_workers=self.workers,
-                                         mp_context=multiprocessing.get_context(method))
+        self._new_pool = lambda: ProcessPoolExecutor(max_workers=self.workers,
+                                                     mp_context=multiprocessing.get_context(method))
+        self._pool = self._new_pool()
 
     def map(self, fn: Callable[..., Any], items: Sequence[tuple[Any, ...]],
             on_done: Callable[[int], None] | None = None) -> list[Any]:
@@ -146,19 +206,45 @@ class ProcessExecutor(Executor):
             As :meth:`Executor.map`.
         """
         from concurrent.futures import as_completed
+        from concurrent.futures.process import BrokenProcessPool
 
         results: list[Any] = [None] * len(items)
-        futures = {self._pool.submit(fn, *args): i for i, args in enumerate(items)}
-        try:
-            for f in as_completed(futures):
-                results[futures[f]] = f.result()  # re-raises a worker's error here
-                if on_done is not None:
-                    on_done(futures[f])
-        except BaseException:
-            for f in futures:
-                f.cancel()
-            raise
-        return results
+        pending = set(range(len(items)))
+        restarts = 0
+
+        def take(f: Any, i: int) -> None:
+            results[i] = _result(f.result())  # re-raises a worker's error here
+            pending.discard(i)
+            if on_done is not None:
+                on_done(i)
+
+        while True:
+            futures: dict[Any, int] = {}
+            try:
+                for i in sorted(pending):
+                    futures[self._pool.submit(_run_piece, fn, i, items[i])] = i  # raises if the pool broke
+                for f in as_completed(futures):
+                    take(f, futures[f])
+                return results
+            except BrokenProcessPool:
+                # a worker died: what finished before is kept, the rest runs again in a new pool
+                for f, i in futures.items():
+                    if i in pending and f.done() and not f.cancelled() and f.exception() is None:
+                        take(f, i)
+                if restarts == POOL_RESTARTS:
+                    raise McsReplayError(f"a worker process died {restarts + 1} times (killed, or out of "
+                                         f"memory?); {len(pending)} of {len(items)} pieces unfinished",
+                                         where="--jobs") from None
+                restarts += 1
+                warnings.warn(McsReplayWarning(
+                    f"a worker process died (killed, or out of memory?): restarted the pool, {len(pending)} "
+                    f"unfinished piece{'s' if len(pending) != 1 else ''} run again"), stacklevel=2)
+                self._pool.shutdown(wait=True, cancel_futures=True)
+                self._pool = self._new_pool()
+            except BaseException:
+                for f in futures:
+                    f.cancel()
+                raise
 
     def close(self) -> None:
         """Shut the pool down (pending pieces are cancelled)."""
@@ -176,6 +262,7 @@ class DaskExecutor(Executor):
 
     def __init__(self, client: Any) -> None:
         self.client = client
+        self._shared: dict[Any, list[Any]] = {}  # a share()'s original key -> [value, its current future]
         n = len(client.scheduler_info().get("workers", {}))
         threads = sum(client.nthreads().values()) or n
         self.workers = max(1, int(threads))
@@ -185,6 +272,11 @@ class DaskExecutor(Executor):
             on_done: Callable[[int], None] | None = None) -> list[Any]:
         """Run ``fn`` (which the workers import from mcs_replay) on every item on the cluster, in order.
 
+        A piece that fails unexpectedly is rerun by Dask (:data:`DASK_RETRIES`); one whose worker died
+        by the scheduler. Pieces cancelled because a shared value was lost with its worker (scattered data
+        cannot be recomputed; Dask keeps one replica of it once the pieces are placed) are run again, up to
+        :data:`DASK_RETRIES` times, after the value is sent again.
+
         Parameters
         ----------
         fn, items, on_done
@@ -193,20 +285,40 @@ class DaskExecutor(Executor):
         from distributed import as_completed
 
         results: list[Any] = [None] * len(items)
-        futures = [self.client.submit(fn, *args, pure=False) for args in items]
-        index = {f.key: i for i, f in enumerate(futures)}
-        try:
-            for f in as_completed(futures, loop=self.client.loop):
-                results[index[f.key]] = f.result()  # re-raises a worker's error, with its type
-                if on_done is not None:
-                    on_done(index[f.key])
-        except BaseException:
-            self.client.cancel(futures)
-            raise
-        return results
+        pending = set(range(len(items)))
+        rounds = 0
+        while True:
+            futures = {self.client.submit(_run_piece, fn, i, self._current(items[i]), pure=False,
+                                          retries=DASK_RETRIES): i for i in sorted(pending)}
+            lost = []
+            try:
+                for f in as_completed(futures, loop=self.client.loop):
+                    i = futures[f]
+                    if f.status == "cancelled":  # its shared data went with a worker
+                        lost.append(i)
+                        continue
+                    results[i] = _result(f.result())  # re-raises a worker's error, with its type
+                    pending.discard(i)
+                    if on_done is not None:
+                        on_done(i)
+            except BaseException:
+                self.client.cancel(list(futures))
+                raise
+            if not lost:
+                return results
+            if rounds == DASK_RETRIES:
+                raise McsReplayError(f"{len(lost)} of {len(items)} pieces lost their data with a worker "
+                                     f"{rounds + 1} times; the cluster loses workers", where="--cluster")
+            rounds += 1
+            resent = self._reshare({a.key for i in lost for a in items[i] if self._is_share(a)})
+            warnings.warn(McsReplayWarning(
+                f"a Dask worker was lost with the data of {len(lost)} piece{'s' if len(lost) != 1 else ''}: "
+                f"sent {resent} shared value{'s' if resent != 1 else ''} again and reran them"), stacklevel=2)
 
     def share(self, value: Any) -> Any:
         """Send ``value`` to every worker once; the argument tuples hold the returned future.
+
+        The value is kept here too, to send it again if the workers holding it are lost.
 
         Parameters
         ----------
@@ -218,7 +330,29 @@ class DaskExecutor(Executor):
         distributed.Future
             Dask hands the pieces the value in its place.
         """
-        return self.client.scatter(value, broadcast=True, hash=False)
+        future = self.client.scatter(value, broadcast=True, hash=False)
+        self._shared[future.key] = [value, future]
+        return future
+
+    def _is_share(self, arg: Any) -> bool:
+        return getattr(arg, "key", None) in self._shared
+
+    def _current(self, args: tuple[Any, ...]) -> tuple[Any, ...]:
+        """``args`` with every :meth:`share` handle replaced by its current future (sent again if lost)."""
+        if not self._shared:
+            return args
+        return tuple(self._shared[a.key][1] if self._is_share(a) else a for a in args)
+
+    def _reshare(self, keys: set[Any]) -> int:
+        """Send again those of the shared values ``keys`` (their handles' keys) that no worker holds."""
+        resent = 0
+        for key in keys:
+            value, future = self._shared[key]
+            if future.status == "finished" and self.client.who_has(future).get(future.key):
+                continue
+            self._shared[key][1] = self.client.scatter(value, broadcast=True, hash=False)
+            resent += 1
+        return resent
 
     def close(self) -> None:
         """Close the connection (the cluster keeps running)."""
