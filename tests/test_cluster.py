@@ -16,7 +16,14 @@ import mcs_replay.cli.sweep_cmds
 import mcs_replay.cli.tune_cmds  # registers the commands
 import mcs_replay.jobs.executor
 from mcs_replay.exceptions import SpecError
-from mcs_replay.jobs.executor import CONNECT_TIMEOUT_S, InlineExecutor, ProcessExecutor, _client_within
+from mcs_replay.jobs.executor import (
+    CONNECT_TIMEOUT_S,
+    WORKER_MALLOC_ENV,
+    InlineExecutor,
+    ProcessExecutor,
+    _client_within,
+    connect_cluster,
+)
 from mcs_replay.jobs.sweep import SweepJob, run_sweep_job
 from mcs_replay.jobs.tune import TuneJob, parse_bounds, run_tune_job
 from mcs_replay.signals import parse_signal_spec
@@ -246,3 +253,63 @@ def test_a_scheduler_that_never_finishes_connecting_is_cut_off_at_the_timeout(mo
     finally:
         release.set()
     assert closed.wait(30)  # a client that connects after all is closed, not leaked
+
+
+# --- a local cluster the tool starts itself, with a sane malloc environment (issue 14) ---------------------
+
+def _malloc_env() -> dict[str, str | None]:
+    import os
+
+    return {k: os.environ.get(k) for k in ("MALLOC_TRIM_THRESHOLD_", "MALLOC_MMAP_THRESHOLD_")}
+
+
+def test_a_local_cluster_starts_its_workers_with_the_tools_malloc_setting(monkeypatch):
+    for k in WORKER_MALLOC_ENV:
+        monkeypatch.delenv(k, raising=False)
+    with connect_cluster("local:2") as ex:
+        assert ex.workers == 2 and "a local Dask cluster" in ex.description
+        envs = ex.client.run(_malloc_env)
+        cluster = ex.cluster
+    assert len(envs) == 2
+    assert all(env == WORKER_MALLOC_ENV for env in envs.values())  # not Dask's 65536
+    assert WORKER_MALLOC_ENV["MALLOC_TRIM_THRESHOLD_"] != "65536"
+    assert cluster.status.name == "closed"  # closing the executor stops the cluster it started
+
+
+def test_a_sweep_on_a_local_cluster_equals_the_local_run(capsys, tmp_path):
+    logs = []
+    for i in range(2):
+        logs.append(tmp_path / f"heli{i}.csv")
+        shutil.copy(HELI, logs[-1])
+    args = ["sweep", *map(str, logs), "-s", "setpoint", "-f", "mcs:ratio=0.01:0.5:20",
+            "-f", "fd:tau=0.002|0.01", "--end", "6", "-q"]
+    code, out_local, err = cli(capsys, *args, "--jobs", "2", "--table", str(tmp_path / "local.csv"))
+    assert code == 0, err
+    code, out_cluster, err = cli(capsys, *args, "--cluster", "local:2",
+                                 "--table", str(tmp_path / "cluster.csv"))
+    assert code == 0, err
+    assert (tmp_path / "cluster.csv").read_bytes() == (tmp_path / "local.csv").read_bytes()
+    assert out_cluster == out_local
+
+
+def test_a_local_cluster_of_no_workers_is_one_line(capsys):
+    code, _, err = cli(capsys, "sweep", str(HELI), "-s", "setpoint", "-f", "mcs", "-q",
+                       "--cluster", "local:0")
+    assert_one_line_error(code, err, "--cluster", "at least one worker")
+
+
+def _worker_malloc() -> dict[str, int]:
+    return dict(mcs_replay.jobs.executor._applied_malloc)
+
+
+def test_jobs_workers_get_the_tools_malloc_setting_unless_the_environment_has_one(monkeypatch):
+    for k in WORKER_MALLOC_ENV:
+        monkeypatch.delenv(k, raising=False)
+    want = {k: int(v) for k, v in WORKER_MALLOC_ENV.items()}
+    with ProcessExecutor(2) as ex:
+        assert ex.map(_worker_malloc, [()] * 4) == [want] * 4
+    monkeypatch.setenv("MALLOC_TRIM_THRESHOLD_", "65536")  # the user's choice stands
+    monkeypatch.setattr(mcs_replay.jobs.executor, "_applied_malloc", {})
+    with ProcessExecutor(2) as ex:
+        got = ex.map(_worker_malloc, [()] * 2)
+    assert got == [{"MALLOC_MMAP_THRESHOLD_": want["MALLOC_MMAP_THRESHOLD_"]}] * 2

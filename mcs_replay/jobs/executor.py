@@ -36,12 +36,15 @@ __all__ = [
     "CRASH_HOOK",
     "DASK_RETRIES",
     "POOL_RESTARTS",
+    "WORKER_MALLOC_ENV",
     "DaskExecutor",
     "Executor",
     "InlineExecutor",
     "ProcessExecutor",
+    "apply_worker_malloc",
     "connect_cluster",
     "make_executor",
+    "start_local_cluster",
 ]
 
 CONNECT_TIMEOUT_S = 5.0
@@ -63,6 +66,50 @@ CRASH_HOOK = "MCS_REPLAY_TEST_CRASH_ONCE"
 """Test hook, an environment variable ``INDEX:MARKER``: the worker that starts piece ``INDEX`` of a map
 exits at once (``os._exit``) if it can create the file ``MARKER`` -- so once, the first time.
 Unset: nothing."""
+
+WORKER_MALLOC_ENV: dict[str, str] = {"MALLOC_TRIM_THRESHOLD_": str(32 << 20),
+                                     "MALLOC_MMAP_THRESHOLD_": str(32 << 20)}
+"""glibc malloc settings of the workers this tool starts itself (``--cluster local``, ``--jobs``).
+
+Dask's nanny starts workers with ``MALLOC_TRIM_THRESHOLD_=65536`` (``distributed.nanny.pre-spawn-environ``):
+setting it at all switches off glibc's dynamic mmap threshold, so every array above 128 KiB is mapped,
+faulted in and unmapped again on each allocation. Here arrays up to 32 MiB (glibc's largest mmap
+threshold) come from the heap and free memory above 32 MiB at its top goes back to the system
+(``tests/bench/bench_malloc.py`` measures it). The ``--jobs`` workers are forked, too late for the
+variables: they get the same through ``mallopt`` (:func:`apply_worker_malloc`). A variable set in the
+environment wins over these."""
+
+_MALLOPT = {"MALLOC_TRIM_THRESHOLD_": -1, "MALLOC_MMAP_THRESHOLD_": -3}  # glibc's M_TRIM_/M_MMAP_THRESHOLD
+
+_applied_malloc: dict[str, int] = {}
+
+
+def apply_worker_malloc() -> dict[str, int]:
+    """Give this process :data:`WORKER_MALLOC_ENV` through glibc's ``mallopt`` (Linux; elsewhere nothing).
+
+    A variable the environment sets is left as it is (glibc read it when the process started).
+
+    Returns
+    -------
+    dict
+        The settings applied, variable name -> bytes.
+    """
+    import ctypes
+    import os
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return {}
+    try:
+        mallopt = ctypes.CDLL(None).mallopt
+    except (OSError, AttributeError):  # not glibc
+        return {}
+    for name, value in WORKER_MALLOC_ENV.items():
+        if name not in os.environ and mallopt(_MALLOPT[name], int(value)) == 1:
+            _applied_malloc[name] = int(value)
+    return dict(_applied_malloc)
+
+_LOCAL = re.compile(r"^local(?::(?P<n>\d+))?$")
 
 _ADDRESS = re.compile(r"^(?:(?P<scheme>[a-z][a-z0-9+.-]*)://)?(?P<host>\[[0-9a-fA-F:.]+\]|[^\s/:\[\]]+)"
                       r":(?P<port>\d{1,5})$")
@@ -193,7 +240,8 @@ class ProcessExecutor(Executor):
         # spawn.
         method = "fork" if sys.platform.startswith("linux") else "spawn"
         self._new_pool = lambda: ProcessPoolExecutor(max_workers=self.workers,
-                                                     mp_context=multiprocessing.get_context(method))
+                                                     mp_context=multiprocessing.get_context(method),
+                                                     initializer=apply_worker_malloc)
         self._pool = self._new_pool()
 
     def map(self, fn: Callable[..., Any], items: Sequence[tuple[Any, ...]],
@@ -262,6 +310,8 @@ class DaskExecutor(Executor):
 
     def __init__(self, client: Any) -> None:
         self.client = client
+        self.cluster: Any = None
+        """A cluster this executor started itself (:func:`start_local_cluster`), closed with it."""
         self._shared: dict[Any, list[Any]] = {}  # a share()'s original key -> [value, its current future]
         n = len(client.scheduler_info().get("workers", {}))
         threads = sum(client.nthreads().values()) or n
@@ -355,8 +405,10 @@ class DaskExecutor(Executor):
         return resent
 
     def close(self) -> None:
-        """Close the connection (the cluster keeps running)."""
+        """Close the connection (the cluster keeps running, unless this tool started it)."""
         self.client.close()
+        if self.cluster is not None:
+            self.cluster.close()
 
 
 def _worker_version() -> str:
@@ -472,7 +524,9 @@ def connect_cluster(address: str, timeout: float = CONNECT_TIMEOUT_S) -> DaskExe
     Parameters
     ----------
     address : str
-        ``[tcp://]HOST:PORT`` (also ``tls://``, ``ws://``, ``wss://``), e.g. ``tcp://10.0.0.5:8786``.
+        ``[tcp://]HOST:PORT`` (also ``tls://``, ``ws://``, ``wss://``), e.g. ``tcp://10.0.0.5:8786``;
+        or ``local[:N]``: start a cluster of N local worker processes for this run
+        (:func:`start_local_cluster`).
     timeout : float
         Seconds to wait for the scheduler to answer, and again for a first worker.
 
@@ -496,6 +550,11 @@ def connect_cluster(address: str, timeout: float = CONNECT_TIMEOUT_S) -> DaskExe
     from .. import __version__
 
     text = address.strip()
+    local = _LOCAL.match(text)
+    if local is not None:
+        if local["n"] is not None and int(local["n"]) < 1:
+            raise SpecError(f"{address!r}: a local cluster needs at least one worker", where=where)
+        return start_local_cluster(int(local["n"]) if local["n"] else None)
     m = _ADDRESS.match(text)
     if m is None or (m["scheme"] or "tcp") not in _SCHEMES or not 0 < int(m["port"]) < 65536:
         raise SpecError(f"{address!r} is not a scheduler address (tcp://HOST:PORT, e.g. tcp://10.0.0.5:8786)",
@@ -525,6 +584,51 @@ def connect_cluster(address: str, timeout: float = CONNECT_TIMEOUT_S) -> DaskExe
     except BaseException:
         client.close()
         raise
+
+
+def start_local_cluster(workers: int | None = None) -> DaskExecutor:
+    """Start a Dask cluster of local worker processes for this run (``--cluster local[:N]``).
+
+    The workers run one thread each, with :data:`WORKER_MALLOC_ENV` in place of Dask's malloc setting.
+
+    Parameters
+    ----------
+    workers : int, optional
+        How many worker processes; default one per CPU.
+
+    Returns
+    -------
+    DaskExecutor
+        Connected; closing it stops the cluster.
+
+    Raises
+    ------
+    SpecError
+        If Dask distributed is not installed.
+    """
+    import os
+
+    try:
+        import dask
+        from distributed import Client, LocalCluster
+    except ImportError:
+        raise SpecError("--cluster needs Dask distributed: pip install 'mcs-replay[cluster]'",
+                        where="--cluster") from None
+    n = int(workers) if workers else max(1, os.cpu_count() or 1)
+    environ = {**dask.config.get("distributed.nanny.pre-spawn-environ", default={}), **WORKER_MALLOC_ENV}
+    with dask.config.set({"distributed.nanny.pre-spawn-environ": environ}):
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, protocol="tcp",
+                               host="127.0.0.1", dashboard_address=None)
+    try:
+        client = Client(cluster, set_as_default=False)
+        client.wait_for_workers(n)
+        executor = DaskExecutor(client)
+    except BaseException:
+        cluster.close()
+        raise
+    executor.cluster = cluster
+    executor.description = executor.description.replace("the Dask cluster at", "a local Dask cluster at")
+    return executor
 
 
 def make_executor(workers: int, cluster: str | None = None) -> Executor:
