@@ -77,6 +77,9 @@ def sweep(
         "--cluster", metavar="tcp://HOST:PORT", show_default="local processes",
         help="Run on the workers of this Dask scheduler instead of "
         "local processes (pip install 'mcs-replay[cluster]'); the logs' signals are sent to them.")] = None,
+    keep_going: Annotated[bool, typer.Option(
+        "--keep-going", help="Skip a log that fails (each listed with why at the end, exit status 3) "
+        "instead of stopping at the first.")] = False,
     table: Annotated[Path | None, typer.Option(
         "--table", show_default="not written",
         help="Write one row per log × setting × axis: OUT.csv or OUT.parquet.")] = None,
@@ -105,7 +108,7 @@ def sweep(
         plant=plant, setpoint_mode=setpoint_mode, frame=parse_frame(frame), kinematics=kinematics,
         gains=gains, compare=compare_mode(compare),
         noise=parse_noise(noise, seed), plant_params=plant_params, read=read, window=window, metric=metric,
-        jobs=jobs, cluster=cluster, table=table, summary=summary, rrd=rrd,
+        jobs=jobs, cluster=cluster, keep_going=keep_going, table=table, summary=summary, rrd=rrd,
         step_detection=step_detection(steps))
     bar = ProgressBar(quiet, unit="log × setting")
     try:
@@ -119,6 +122,10 @@ def sweep(
         from rich.text import Text
 
         console().print(Text(job.step_detection.describe()))
+    for _, why in report.skipped:  # the error names the log
+        typer.echo(f"mcs-replay: skipped: {why}", err=True)
+    if report.skipped:
+        raise typer.Exit(3)
 
 
 def _print_best(report: Any) -> None:

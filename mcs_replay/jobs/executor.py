@@ -40,6 +40,7 @@ __all__ = [
     "DaskExecutor",
     "Executor",
     "InlineExecutor",
+    "PieceFailed",
     "ProcessExecutor",
     "apply_worker_malloc",
     "connect_cluster",
@@ -116,11 +117,20 @@ _ADDRESS = re.compile(r"^(?:(?P<scheme>[a-z][a-z0-9+.-]*)://)?(?P<host>\[[0-9a-f
 _SCHEMES = ("tcp", "tls", "ws", "wss")
 
 
-class _Failed:
-    """A piece's :class:`~mcs_replay.exceptions.McsReplayError` as a value (so Dask does not retry it)."""
+class PieceFailed:
+    """A piece's :class:`~mcs_replay.exceptions.McsReplayError` as a value: what ``map(...,
+    keep_going=True)`` returns in place of that piece's result (and how a worker hands the error back, so
+    that Dask does not retry it).
+
+    Parameters
+    ----------
+    error : McsReplayError
+        What the piece raised.
+    """
 
     def __init__(self, error: McsReplayError) -> None:
         self.error = error
+        """What the piece raised."""
 
 
 def _crash_hook(index: int) -> None:
@@ -140,16 +150,16 @@ def _crash_hook(index: int) -> None:
 
 
 def _run_piece(fn: Callable[..., Any], index: int, args: tuple[Any, ...]) -> Any:
-    """``fn(*args)`` on a worker; an error of the input comes back as a :class:`_Failed` value."""
+    """``fn(*args)`` on a worker; an error of the input comes back as a :class:`PieceFailed` value."""
     _crash_hook(index)
     try:
         return fn(*args)
     except McsReplayError as e:
-        return _Failed(e)
+        return PieceFailed(e)
 
 
-def _result(value: Any) -> Any:
-    if isinstance(value, _Failed):
+def _result(value: Any, keep_going: bool) -> Any:
+    if isinstance(value, PieceFailed) and not keep_going:
         raise value.error
     return value
 
@@ -164,7 +174,7 @@ class Executor:
     """Where the work runs, for the user."""
 
     def map(self, fn: Callable[..., Any], items: Sequence[tuple[Any, ...]],
-            on_done: Callable[[int], None] | None = None) -> list[Any]:
+            on_done: Callable[[int], None] | None = None, keep_going: bool = False) -> list[Any]:
         """Run ``fn(*args)`` for every argument tuple; return the results in order.
 
         Parameters
@@ -174,7 +184,11 @@ class Executor:
         items : sequence of tuple
             Its arguments, one tuple per piece of work (picklable; may hold :meth:`share` handles).
         on_done : callable, optional
-            Called with a piece's index as soon as its result is in.
+            Called with a piece's index as soon as its result is in (or its error, with ``keep_going``).
+        keep_going : bool
+            A piece that raises a :class:`~mcs_replay.exceptions.McsReplayError` gives a
+            :class:`PieceFailed` in its place, and the others run on; False: the first such error is raised.
+            Other errors are always raised.
 
         Returns
         -------
@@ -183,7 +197,7 @@ class Executor:
         """
         results = []
         for i, args in enumerate(items):
-            results.append(fn(*args))
+            results.append(_result(_run_piece(fn, -1, args), keep_going))
             if on_done is not None:
                 on_done(i)
         return results
@@ -245,12 +259,12 @@ class ProcessExecutor(Executor):
         self._pool = self._new_pool()
 
     def map(self, fn: Callable[..., Any], items: Sequence[tuple[Any, ...]],
-            on_done: Callable[[int], None] | None = None) -> list[Any]:
+            on_done: Callable[[int], None] | None = None, keep_going: bool = False) -> list[Any]:
         """Run ``fn`` on every item in the pool, results in order; a worker's error is raised here.
 
         Parameters
         ----------
-        fn, items, on_done
+        fn, items, on_done, keep_going
             As :meth:`Executor.map`.
         """
         from concurrent.futures import as_completed
@@ -261,7 +275,7 @@ class ProcessExecutor(Executor):
         restarts = 0
 
         def take(f: Any, i: int) -> None:
-            results[i] = _result(f.result())  # re-raises a worker's error here
+            results[i] = _result(f.result(), keep_going)  # re-raises a worker's error here
             pending.discard(i)
             if on_done is not None:
                 on_done(i)
@@ -319,7 +333,7 @@ class DaskExecutor(Executor):
         self.description = f"the Dask cluster at {client.scheduler.address} ({n} workers, {threads} threads)"
 
     def map(self, fn: Callable[..., Any], items: Sequence[tuple[Any, ...]],
-            on_done: Callable[[int], None] | None = None) -> list[Any]:
+            on_done: Callable[[int], None] | None = None, keep_going: bool = False) -> list[Any]:
         """Run ``fn`` (which the workers import from mcs_replay) on every item on the cluster, in order.
 
         A piece that fails unexpectedly is rerun by Dask (:data:`DASK_RETRIES`); one whose worker died
@@ -329,7 +343,7 @@ class DaskExecutor(Executor):
 
         Parameters
         ----------
-        fn, items, on_done
+        fn, items, on_done, keep_going
             As :meth:`Executor.map`; a :meth:`share` handle in ``items`` arrives as its value.
         """
         from distributed import as_completed
@@ -347,7 +361,7 @@ class DaskExecutor(Executor):
                     if f.status == "cancelled":  # its shared data went with a worker
                         lost.append(i)
                         continue
-                    results[i] = _result(f.result())  # re-raises a worker's error, with its type
+                    results[i] = _result(f.result(), keep_going)  # re-raises a worker's error, with its type
                     pending.discard(i)
                     if on_done is not None:
                         on_done(i)

@@ -50,7 +50,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from ..exceptions import InputError, McsReplayWarning, OutputError, SpecError
+from ..exceptions import InputError, McsReplayError, McsReplayWarning, OutputError, SpecError
 from ..frames import Frame, resolve_frame, to_model
 from ..metrics import DEFAULT_DETECTION, METRICS, Metric, StepDetection, scored_signals
 from ..signals import SignalSpec
@@ -168,6 +168,9 @@ class SweepJob(Sampling):
     """Worker processes; None: one per CPU, at most one per log; 1: in this process."""
     cluster: str | None = None
     """A Dask scheduler's address (``tcp://HOST:PORT``): run on its workers instead (``jobs`` is ignored)."""
+    keep_going: bool = False
+    """``--keep-going``: a log that fails with an error of the input is skipped and listed in
+    :attr:`SweepReport.skipped` (the run fails only if every log does); False: its error ends the run."""
     table: Path | None = None
     """``--table``: the per-log table (.csv or .parquet)."""
     summary: Path | None = None
@@ -218,6 +221,8 @@ class SweepReport:
     loop; ``""`` open loop or for a plant without a frame)."""
     written: list[Path]
     """The files written."""
+    skipped: list[tuple[str, str]] = field(default_factory=list)
+    """With ``keep_going``: each log skipped and why (its error), in the logs' order."""
 
 
 # --------------------------------------------------------------------------------------------------
@@ -631,7 +636,7 @@ _MIN_CHUNK = 16
 
 
 def _tasks(job: SweepJob, settings: tuple[Setting, ...], gains: dict[str, float], params: Any, checked: bool,
-           executor: Any, progress: Progress) -> list[tuple[_Task, Any]]:
+           executor: Any, progress: Progress, failed: dict[int, McsReplayError]) -> list[tuple[_Task, Any]]:
     """The pieces of work: one per log locally; on a cluster with the log's signals, its settings split."""
     from .executor import DaskExecutor
 
@@ -643,18 +648,34 @@ def _tasks(job: SweepJob, settings: tuple[Setting, ...], gains: dict[str, float]
     tasks = []
     for i, p in enumerate(job.logs):
         progress.stage(f"reading {p}")
-        data = executor.share(_read(job, Path(p)))
+        try:
+            data = executor.share(_read(job, Path(p)))
+        except McsReplayError as e:
+            if not job.keep_going:
+                raise
+            failed[i] = e.at(source=str(p))
+            continue
         tasks += [(_Task(i, Path(p), job, settings[a:b], gains, params, checked), data)
                   for a, b in itertools.pairwise(bounds) if b > a]
     return tasks
 
 
 def _evaluate(tasks: Sequence[tuple[_Task, Any]], executor: Any, n_logs: int,
-              on_done: Callable[[int], None]) -> list[Any]:
-    """Every task's result, merged per log in the logs' order (rows in setting order, notes in task order)."""
-    results = executor.map(sweep_log, tasks, lambda i: on_done(len(tasks[i][0].settings)))
+              on_done: Callable[[int], None], failed: dict[int, McsReplayError],
+              keep_going: bool) -> list[Any]:
+    """Every task's result, merged per log in the logs' order (rows in setting order, notes in task order);
+    None for a log in ``failed`` (``keep_going``: its pieces' errors are put there)."""
+    from .executor import PieceFailed
+
+    results = executor.map(sweep_log, tasks, lambda i: on_done(len(tasks[i][0].settings)),
+                           keep_going=keep_going)
+    failed.update({t.index: r.error.at(source=str(t.log)) for (t, _), r in zip(tasks, results, strict=True)
+                   if isinstance(r, PieceFailed) and t.index not in failed})
     merged: list[Any] = [None] * n_logs
-    for (t, _), (rows, info, notes) in zip(tasks, results, strict=True):
+    for (t, _), result in zip(tasks, results, strict=True):
+        if t.index in failed:
+            continue
+        rows, info, notes = result
         if merged[t.index] is None:
             merged[t.index] = ([], info, [])
         merged[t.index][0].extend(rows)
@@ -749,14 +770,20 @@ def run_sweep_job(job: SweepJob, progress: Progress | None = None) -> SweepRepor
                       f"log{'s' if len(job.logs) > 1 else ''}"
                       + (f", {plant.name} closed loop" if plant is not None else ", open loop")
                       + (f", {executor.description}" if executor.workers > 1 or job.cluster else ""))
-        tasks = _tasks(job, settings, gains, params, checked, executor, progress)
+        failed: dict[int, McsReplayError] = {}
+        tasks = _tasks(job, settings, gains, params, checked, executor, progress, failed)
         progress.stage("evaluating")
         start = getattr(progress, "start", None)
         advance = getattr(progress, "advance", None)
         if start is not None:
             start(len(settings) * len(job.logs))
         results = _evaluate(tasks, executor, len(job.logs),
-                            lambda n: advance(n) if advance is not None else None)
+                            lambda n: advance(n) if advance is not None else None, failed, job.keep_going)
+    if len(failed) == len(job.logs):
+        raise failed[min(failed)]
+    skipped = [(str(job.logs[i]), str(e)) for i, e in sorted(failed.items())]
+    job = replace(job, logs=[p for i, p in enumerate(job.logs) if i not in failed])  # what the rest is about
+    results = [r for r in results if r is not None]
     seen: set[str] = set()
     rows: list[dict[str, Any]] = []
     logs = []
@@ -785,7 +812,8 @@ def run_sweep_job(job: SweepJob, progress: Progress | None = None) -> SweepRepor
             _write_table(path, data, metrics)
             written.append(path)
             progress.info(f"wrote {path}")
-    report = SweepReport(settings, metrics, closed, rows, aggregates, best, ranked_by, ranking, logs, written)
+    report = SweepReport(settings, metrics, closed, rows, aggregates, best, ranked_by, ranking, logs, written,
+                         skipped)
     if job.rrd is not None:
         progress.stage(f"writing {job.rrd}")
         _write_rrd(job, report, grids, plant, params, gains)
