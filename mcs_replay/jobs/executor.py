@@ -6,13 +6,21 @@ One interface, :class:`Executor`, with three implementations:
 - :class:`ProcessExecutor` -- a local process pool (``--jobs N``): fork on Linux,
   so the workers start with the modules and compiled kernels already loaded;
 - :class:`DaskExecutor` -- an existing Dask distributed cluster (``--cluster ADDRESS``,
-  the optional extra ``pip install 'mcs-replay[cluster]'``).
+  the optional extra ``pip install 'mcs-replay[cluster]'``), or one started for the run
+  (``--cluster local[:N]``, :func:`start_local_cluster`).
 
 :meth:`Executor.map` runs a top-level function over a list of argument tuples
 (picklable) and returns the results in the list's order, calling ``on_done`` as each piece
 finishes (in completion order: the progress bar moves as work comes back). The
 first error a piece raises is re-raised in the caller, with its type and message
-(an :class:`~mcs_replay.exceptions.McsReplayError` stays one).
+(an :class:`~mcs_replay.exceptions.McsReplayError` stays one); with ``keep_going`` an
+input error comes back as a :class:`PieceFailed` in the piece's place instead.
+
+No lost work: a piece whose worker dies is run again -- a ``--jobs`` pool is restarted
+(:data:`POOL_RESTARTS`), Dask reruns it and retries unexpected errors (:data:`DASK_RETRIES`),
+and shared data lost with its workers is sent again. The workers this module starts get
+:data:`WORKER_MALLOC_ENV`. :func:`connect_cluster` fails in one line within its timeout
+against whatever is not a Dask scheduler.
 
 The work travels as data: the callers ship the selected signals, never paths,
 so cluster workers need mcs-replay installed but not the logs.
@@ -553,7 +561,9 @@ def connect_cluster(address: str, timeout: float = CONNECT_TIMEOUT_S) -> DaskExe
     ------
     SpecError
         If Dask distributed is not installed, the address is malformed, nothing answers
-        there in time, the cluster has no worker, or its workers run no or another mcs-replay.
+        there in time, what answers is not a Dask scheduler (an HTTP server, a port that never
+        says a word: checked before Dask's client, which would wait for ever), the cluster has no
+        worker, or its workers run no or another mcs-replay.
     """
     where = "--cluster"
     try:
