@@ -125,6 +125,7 @@ KEYS: dict[str, Key] = {k.name: k for k in (
     Key("particles", Kind.INT, "tune: the swarm's size"),
     Key("jobs", Kind.INT, "sweep: worker processes"),
     Key("cluster", Kind.STR, "sweep/tune: a Dask scheduler address"),
+    Key("keep-going", Kind.BOOL, "sweep: skip the logs that fail, list why (exit status 3)"),
     Key("segment", Kind.FLOAT, "fit: multiple-shooting segment, s"),
     Key("out", Kind.PATH, "the output file (-o)"),
     Key("rrd", Kind.PATH, "a Rerun recording to write"),

@@ -78,7 +78,7 @@ def sweep(
         help="Run on the workers of this Dask scheduler instead of "
         "local processes (pip install 'mcs-replay[cluster]'); the logs' signals are sent to them.")] = None,
     keep_going: Annotated[bool, typer.Option(
-        "--keep-going", help="Skip a log that fails (each listed with why at the end, exit status 3) "
+        "--keep-going", show_default="off", help="Skip a log that fails (each listed with why at the end, exit status 3) "
         "instead of stopping at the first.")] = False,
     table: Annotated[Path | None, typer.Option(
         "--table", show_default="not written",
