@@ -1,4 +1,4 @@
-"""The ``sweep`` command: grids of generator settings over many logs, the best setting per metric."""
+"""The ``sweep`` command: grids of generator settings over many logs, the best ones, the Pareto front."""
 
 from __future__ import annotations
 
@@ -33,6 +33,8 @@ from .config import log_command
 __all__ = ["sweep"]
 
 _TOP = 10
+_FRONT_ROWS = 20
+"""The most front settings listed in the terminal (evenly along the front, both ends included)."""
 
 
 @log_command()
@@ -69,6 +71,11 @@ def sweep(
         "--metric", show_default="rms_error open loop, istae closed loop",
         help="Rank every setting by this metric and print the top 10 (default ranking: rms_error "
         "open loop, istae closed loop).")] = None,
+    pareto: Annotated[str | None, typer.Option(
+        "--pareto", metavar="X,Y", show_default="lag_s,rms_d2q open loop, rise_time_s,effort_tv closed loop",
+        help="The two metrics of the Pareto front (both lower is better): a lag (x) against a roughness (y); "
+        "default open loop lag_s (the delay of q behind the setpoint, s) against rms_d2q (RMS second "
+        "difference of q), closed loop rise_time_s against effort_tv.")] = None,
     jobs: Annotated[int | None, typer.Option(
         "--jobs", "-j", show_default="one per CPU",
         help="Worker processes over the logs (default: one per CPU, at most one per log).")
@@ -86,18 +93,22 @@ def sweep(
     ] = None,
     rrd: Annotated[Path | None, typer.Option(
         "--rrd", show_default="not written",
-        help="A Rerun recording: each metric against each swept parameter, and the responses of the "
-        "best settings and of the paper's default.")] = None,
+        help="A Rerun recording: the Pareto front (a scatter of every setting, the front highlighted), each "
+        "metric against each swept parameter, and the responses of the best settings and of the paper's "
+        "default.")] = None,
+    plot: Annotated[Path | None, typer.Option(
+        "--plot", metavar="FILE.png", show_default="not written",
+        help="A PNG of the Pareto front, one panel per axis (needs matplotlib).")] = None,
     quiet: Annotated[bool, typer.Option(
         "--quiet", "-q", help="No progress on stderr (there is a progress bar when stderr is a terminal, "
         "plain lines otherwise).")] = False,
 ) -> None:
-    """Evaluate grids of generator settings on many logs; print the best setting per metric.
+    """Evaluate grids of generator settings on many logs; print the best per metric and the Pareto front.
 
     Example: mcs-replay sweep samples/helicopter_telemetry.csv -s setpoint -m angle -f mcs:ratio=0.01:0.5:50
     """
     from ..frames import parse_frame
-    from ..jobs.sweep import SweepJob, run_sweep_job
+    from ..jobs.sweep import SweepJob, parse_pareto, run_sweep_job
     from ..sim import parse_noise
 
     job = SweepJob(
@@ -105,7 +116,8 @@ def sweep(
         plant=plant, setpoint_mode=setpoint_mode, frame=parse_frame(frame), kinematics=kinematics,
         gains=gains, compare=compare_mode(compare),
         noise=parse_noise(noise, seed), plant_params=plant_params, read=read, window=window, metric=metric,
-        jobs=jobs, cluster=cluster, table=table, summary=summary, rrd=rrd,
+        pareto=parse_pareto(pareto, plant is not None) if pareto else None,
+        jobs=jobs, cluster=cluster, table=table, summary=summary, rrd=rrd, plot=plot,
         step_detection=step_detection(steps))
     bar = ProgressBar(quiet, unit="log × setting")
     try:
@@ -113,6 +125,8 @@ def sweep(
     finally:
         bar.close()
     _print_best(report)
+    _print_excluded(report)
+    _print_front(report)
     if metric is not None:
         _print_ranking(report)
     if report.closed_loop:
@@ -140,7 +154,9 @@ def _print_best(report: Any) -> None:
             table.add_column(Text(col), justify="right")
         if report.closed_loop:
             table.add_column(Text("gains"))
+        table.add_column(Text("on front"), justify="center")
         notes = []
+        edges: dict[str, list[str]] = {}
         for b in (b for b in report.best if b["axis"] == axis):
             unit = f" [{b['unit']}]" if b["unit"] and b["unit"] != "-" else ""
             why = b.get("undefined") or ""
@@ -150,12 +166,85 @@ def _print_best(report: Any) -> None:
                       for k in (("mean", "median", "worst") if n_logs > 1 else ("mean",))]
             if report.closed_loop:
                 cells.append(b["gains"])
+            cells.append("yes" if b["on_front"] else "")
             table.add_row(*(Text(c) for c in cells))
             if why:
                 notes.append(f"{b['metric']} undefined: {why}")
+            elif b["edge"]:
+                edges.setdefault(f"{b['setting']} ({b['edge']})", []).append(b["metric"])
         out.print(table)
+        for where, names in edges.items():
+            notes.append(f"at the grid's edge: the best by {', '.join(names)} is {where}: the optimum may "
+                         "lie beyond the grid (extend it); the trade-off between them is the Pareto front "
+                         "below")
         for line in notes:
             out.print(Text(line))
+
+
+def _print_excluded(report: Any) -> None:
+    """Which metrics rank which settings not, and why (the rule of :mod:`mcs_replay.pareto`)."""
+    from rich.text import Text
+
+    if not report.excluded:
+        return
+    out = console()
+    groups: dict[tuple[str, str, tuple[str, ...]], list[str]] = {}
+    for e in report.excluded:
+        groups.setdefault((e["axis"], e["reason"], tuple(e["metrics"])), []).append(e["setting"])
+    for (axis, reason, names), settings in groups.items():
+        shown = ", ".join(settings[:5]) + (f" and {len(settings) - 5} more" if len(settings) > 5 else "")
+        out.print(Text(f"not ranked by {', '.join(names)} ({axis}): {shown}: {reason}"))
+
+
+def _print_front(report: Any) -> None:
+    """The Pareto front per axis, sorted by its x metric (the lag)."""
+    from rich.table import Table
+    from rich.text import Text
+
+    xm, ym = report.pareto_metrics
+    units = {m.name: m.unit for m in report.metrics}
+
+    def head(name: str) -> str:
+        u = units.get(name, "")
+        return f"{name} [{u}]" if u and u != "-" else name
+
+    n_logs = len(report.logs)
+    out = console()
+    for note in report.pareto_notes:
+        axis = note["axis"]
+        front = [f for f in report.pareto if f["axis"] == axis]
+        shown = front
+        if len(front) > _FRONT_ROWS:
+            picks = sorted({round(i * (len(front) - 1) / (_FRONT_ROWS - 1)) for i in range(_FRONT_ROWS)})
+            shown = [front[i] for i in picks]
+        title = (f"Pareto front — {axis}: {xm} against {ym}, {len(front)} of {note['n_settings']} settings "
+                 f"({'mean over the logs, ' if n_logs > 1 else ''}lower is better in both; sorted by {xm})")
+        table = Table(title=Text(title), title_justify="left")
+        table.add_column(Text("setting"))
+        table.add_column(Text(head(xm)), justify="right")
+        table.add_column(Text(head(ym)), justify="right")
+        if report.closed_loop:
+            table.add_column(Text("gains"))
+        for f in shown:
+            cells = [f["setting"], fmt(f["x"]), fmt(f["y"])]
+            if report.closed_loop:
+                cells.append(f["gains"])
+            table.add_row(*(Text(c) for c in cells))
+        if front:
+            out.print(table)
+        else:
+            out.print(Text(f"Pareto front — {axis}: no setting has both {xm} and {ym} defined"))
+        if len(shown) < len(front):
+            out.print(Text(f"{len(shown)} of the {len(front)} front settings shown, evenly along it; every "
+                           "one is marked in the table's pareto column (--table, --summary)"))
+        if note["why"]:
+            out.print(Text(f"never on the front: {note['why']}"))
+        for end, f in (("low", front[0]), ("high", front[-1])) if front else ():
+            if f["edge"]:
+                out.print(Text(f"the front's {end}-{xm} end {f['setting']} is at the grid's edge "
+                               f"({f['edge']}): the trade-off may go on beyond it; extend the grid to see"))
+            if len(front) == 1:
+                break
 
 
 def _model_text(report: Any) -> str:
@@ -188,10 +277,16 @@ def _print_ranking(report: Any) -> None:
             table.add_column(Text(col), justify="right")
         if report.closed_loop:
             table.add_column(Text("gains"))
+        table.add_column(Text("on front"), justify="center")
         for r in mine[:_TOP]:
             cells = [str(r["rank"]), r["setting"]]
             cells += [fmt(r[k]) for k in (("mean", "median", "worst") if n_logs > 1 else ("mean",))]
             if report.closed_loop:
                 cells.append(r["gains"])
+            cells.append("yes" if r["on_front"] else "")
             table.add_row(*(Text(c) for c in cells))
         out.print(table)
+        left = sum(1 for e in report.excluded if e["axis"] == axis and report.ranked_by in e["metrics"])
+        if left:
+            out.print(Text(f"{left} setting{'s' if left > 1 else ''} not ranked by {report.ranked_by}: it is "
+                           "not meaningful for them (above)"))

@@ -131,7 +131,26 @@ def _print_tune(report: Any) -> None:
     lines.append(f"{r.evaluations} evaluations: {r.iterations} iterations of the swarm and the start")
     for line in lines:
         typer.echo(line)
+    for line in _tune_notes(r):
+        typer.echo(line)
     typer.echo(f"--run '{r.best_spec}'")
+
+
+def _tune_notes(r: Any) -> list[str]:
+    """Where the best setting is an edge case: a parameter at its search bound, MCS's q̈ not usable."""
+    from ..pareto import at_bounds
+
+    out = []
+    for name, side in at_bounds(r.best, r.bounds).items():
+        lo, hi = r.bounds[name]
+        out.append(f"at the edge: {name} = {r.best[name]:.6g} is at its {side} bound ({lo:g}:{hi:g}): the "
+                   f"optimum may lie beyond it; widen --bounds {name}=LO:HI to see")
+    ratio = r.best.get("ratio")
+    if r.best_spec.split(":", 1)[0].strip() == "mcs" and ratio is not None and ratio >= 0.5 - 1e-9:
+        why = "is identically zero" if abs(ratio - 0.5) <= 1e-9 else "has the wrong sign (h0/h > 0.5)"
+        out.append(f"note: at h0/h = {ratio:.6g} MCS's q̈ {why} by construction (the paper's eq. 21), so the "
+                   "controller gets no usable acceleration feed-forward from it")
+    return out
 
 
 @log_command()

@@ -44,6 +44,7 @@ __all__ = [
     "Body3D",
     "Panel",
     "PanelGroup",
+    "Scatter",
     "Series",
     "build_blueprint",
     "entity_path",
@@ -153,6 +154,106 @@ class Body3D:
                          cr * cp * sy - sr * sp * cy, cr * cp * cy + sr * sp * sy], axis=1)
 
 
+@dataclass(frozen=True, eq=False)
+class Scatter:
+    """A scatter of two metrics, lower is better in both, with some points highlighted (a Pareto front).
+
+    Drawn in a 2-D view (static: it shows whatever the timeline) inside a frame with
+    ticks: x to the right, y upward, each on a log scale when its values span more
+    than :data:`mcs_replay.io.pareto_plot.LOG_SPAN`.
+    """
+
+    path: str
+    """The entity path under which the points, the front's line and the frame are logged."""
+    x: np.ndarray
+    """Shape (n,), float64: each point's x, in :attr:`x_label`'s unit (non-finite: not drawn)."""
+    y: np.ndarray
+    """Shape (n,), float64: each point's y."""
+    highlight: np.ndarray
+    """Shape (n,), bool: the front's points (drawn in color, labelled, joined in order of x)."""
+    labels: tuple[str, ...]
+    """Each point's label (shown on hover; on the highlighted points also their values)."""
+    x_label: str
+    """The x metric and unit."""
+    y_label: str
+    """The y metric and unit."""
+    color: Color = (230, 70, 70)
+    """The highlighted points' color."""
+
+
+_SCATTER_SIZE = 100.0
+"""The side of the square the scatter is drawn in, in view units."""
+
+
+def _scale(v: np.ndarray, log: bool) -> tuple[np.ndarray, float, float]:
+    """Map values to [0, 1] of the frame (log10 first on a log scale): the mapped values and the span."""
+    w = np.log10(np.where(v > 0, v, np.nan)) if log else v.astype(np.float64)
+    ok = np.isfinite(w)
+    lo, hi = (float(np.min(w[ok])), float(np.max(w[ok]))) if ok.any() else (0.0, 1.0)
+    if hi <= lo:
+        lo, hi = lo - 0.5, hi + 0.5
+    return (w - lo) / (hi - lo), lo, hi
+
+
+def _ticks(lo: float, hi: float, log: bool) -> list[tuple[float, str]]:
+    """Five ticks across the span: (position in [0, 1], text)."""
+    out = []
+    for f in np.linspace(0.0, 1.0, 5):
+        w = lo + f * (hi - lo)
+        value = 10.0 ** w if log else w
+        out.append((float(f), f"{value:.3g}"))
+    return out
+
+
+def _send_scatter(rec: rr.RecordingStream, sc: Scatter, out_path: Path) -> None:
+    """Log a scatter statically: frame, ticks, axis titles, the points and the front's line."""
+    import rerun as rr
+
+    from .pareto_plot import use_log_scale
+
+    x = np.asarray(sc.x, dtype=np.float64)
+    y = np.asarray(sc.y, dtype=np.float64)
+    hi_mask = np.asarray(sc.highlight, dtype=bool)
+    if not (x.shape == y.shape == hi_mask.shape and x.ndim == 1 and len(sc.labels) == x.size):
+        raise OutputError(f"a scatter needs x, y, highlight and labels of one length; got {x.shape}, "
+                          f"{y.shape}, {hi_mask.shape}, {len(sc.labels)}", source=str(out_path),
+                          where=f"scatter {sc.path}")
+    ok = np.isfinite(x) & np.isfinite(y)
+    xlog, ylog = use_log_scale(x[ok]), use_log_scale(y[ok])
+    fx, xlo, xhi = _scale(x, xlog)
+    fy, ylo, yhi = _scale(y, ylog)
+    ok &= np.isfinite(fx) & np.isfinite(fy)
+    side = _SCATTER_SIZE
+    px, py = fx * side, (1.0 - fy) * side  # a 2-D view's y grows downward: draw y upward
+    grey = (150, 150, 150)
+    rec.log(f"{sc.path}/frame", rr.LineStrips2D([[[0, 0], [0, side], [side, side]]], colors=[grey],
+                                                  radii=[-1.0]), static=True)
+    tx = _ticks(xlo, xhi, xlog)
+    ty = _ticks(ylo, yhi, ylog)
+    rec.log(f"{sc.path}/ticks", rr.Points2D(
+        [[f * side, side + 4.0] for f, _ in tx] + [[-4.0, (1.0 - f) * side] for f, _ in ty],
+        labels=[t for _, t in tx] + [t for _, t in ty], colors=[grey], radii=[-1.0]), static=True)
+    rec.log(f"{sc.path}/axis_titles", rr.Points2D(
+        [[side / 2, side + 12.0], [-4.0, -8.0]],
+        labels=[f"{sc.x_label}{' (log)' if xlog else ''} → lower is better",
+                f"↑ {sc.y_label}{' (log)' if ylog else ''}, lower is better"], colors=[grey], radii=[-0.5]),
+        static=True)
+    rest = ok & ~hi_mask
+    if rest.any():
+        labels = [sc.labels[i] for i in np.flatnonzero(rest)]
+        rec.log(f"{sc.path}/dominated", rr.Points2D(np.stack([px[rest], py[rest]], axis=1), colors=[grey],
+                                                    radii=[-3.0], labels=labels, show_labels=False),
+                static=True)
+    front = np.flatnonzero(ok & hi_mask)
+    front = front[np.lexsort((y[front], x[front]))]
+    if front.size:
+        pts = np.stack([px[front], py[front]], axis=1)
+        rec.log(f"{sc.path}/front_line", rr.LineStrips2D([pts], colors=[sc.color], radii=[-1.5]), static=True)
+        rec.log(f"{sc.path}/front", rr.Points2D(
+            pts, colors=[sc.color], radii=[-5.0],
+            labels=[f"{sc.labels[i]}: {x[i]:.4g}, {y[i]:.4g}" for i in front]), static=True)
+
+
 @dataclass(frozen=True)
 class Panel:
     """One view: a time series plot (the default), a 3-D view or a text document."""
@@ -165,7 +266,8 @@ class Panel:
     """A fixed y-range ``(lo, hi)``; None lets the viewer fit the data."""
     kind: str = "plot"
     """``"plot"``: the series at ``paths``; ``"3d"``: the bodies logged with :class:`Body3D`; ``"text"``: a
-    text given to :func:`write_recording` in ``texts``."""
+    text given to :func:`write_recording` in ``texts``; ``"scatter"``: the :class:`Scatter` at
+    ``paths[0]``."""
     legend: bool = True
     """Show the plot's legend."""
 
@@ -348,6 +450,11 @@ def _view(panel: Panel) -> rrb.View:
                                  contents=[f"+ /{p}/**" for p in panel.paths])
     if panel.kind == "text":
         return rrb.TextDocumentView(origin=f"/{panel.paths[0]}", name=panel.title)
+    if panel.kind == "scatter":
+        side = _SCATTER_SIZE
+        return rrb.Spatial2DView(origin=f"/{panel.paths[0]}", name=panel.title,
+                                 visual_bounds=rrb.VisualBounds2D(x_range=[-0.3 * side, 1.1 * side],
+                                                                  y_range=[-0.15 * side, 1.2 * side]))
     return rrb.TimeSeriesView(
         name=panel.title,
         origin="/",
@@ -470,7 +577,7 @@ def _send_body(rec: rr.RecordingStream, b: Body3D, out_path: Path) -> None:
 def write_recording(out_path: Path, series: Sequence[Series], groups: Sequence[PanelGroup], *,
                     app_id: str = "mcs-replay", recording_name: str | None = None,
                     bodies: Sequence[Body3D] = (), texts: Mapping[str, str] | None = None,
-                    timeline: str = TIMELINE) -> None:
+                    timeline: str = TIMELINE, scatters: Sequence[Scatter] = ()) -> None:
     """Write series and a blueprint made of panel groups to an .rrd file.
 
     Parameters
@@ -491,6 +598,8 @@ def write_recording(out_path: Path, series: Sequence[Series], groups: Sequence[P
         Entity path -> a text (shown by a ``"text"`` panel), logged once, statically.
     timeline : str
         The timeline the viewer starts on.
+    scatters : sequence of Scatter
+        Scatters for ``"scatter"`` panels (logged statically).
 
     Raises
     ------
@@ -515,6 +624,8 @@ def write_recording(out_path: Path, series: Sequence[Series], groups: Sequence[P
             send_series(rec, s, out_path)
         for b in bodies:
             _send_body(rec, b, out_path)
+        for sc in scatters:
+            _send_scatter(rec, sc, out_path)
         try:
             rec.flush()
         except (OSError, RuntimeError) as e:

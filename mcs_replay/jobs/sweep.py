@@ -69,6 +69,7 @@ from .sweep_grid import (
 
 __all__ = [
     "DEFAULT_METRIC",
+    "DEFAULT_PARETO",
     "OPEN_LOOP_METRICS",
     "PAPER_DEFAULT_OPEN_LOOP",
     "SweepJob",
@@ -76,6 +77,8 @@ __all__ = [
     "SweepReport",
     "aggregate_rows",
     "metric_table",
+    "parse_pareto",
+    "rms_d2q",
     "run_sweep_job",
     "sweep_log",
 ]
@@ -88,6 +91,9 @@ OPEN_LOOP_METRICS: tuple[Metric, ...] = (
     Metric("rms_qdd", "x/s²", "RMS of q̈", True),
     Metric("peak_qdd", "x/s²", "largest |q̈|", True),
     Metric("rms_jerk", "x/s³", "smoothness: RMS of (q̈[k] - q̈[k-1]) / h0", True),
+    Metric("rms_d2q", "x/s²", "roughness of q itself: RMS over ticks 2..n-1 of "
+           "(q[k] - 2 q[k-1] + q[k-2]) / h0² (from q alone: what the generator's own q̈ says does not "
+           "enter)", True),
     Metric("noise_gain_q", "-", "std of q per std of white noise added to the setpoint (independent per "
            "tick); closed form for linear generators, NaN for the others", True),
     Metric("noise_gain_qd", "1/s", "std of q̇ (x/s) per std (x) of white noise on the setpoint", True),
@@ -99,10 +105,24 @@ OPEN_LOOP_METRICS: tuple[Metric, ...] = (
 generator's impulse responses (:func:`mcs_replay.filters.batch.noise_gains`):
 output standard deviation per unit input standard deviation, one independent
 noise sample per tick; they depend on the setting and the tick rate only.
+
+The q̇ and q̈ metrics measure the generator's own derivative outputs; for some
+settings one of them is constant by construction (MCS's q̈ at h0/h = 0.5) and the
+ranking and the front leave it out (:mod:`mcs_replay.pareto`). ``rms_d2q`` measures
+the same roughness from q alone, so it means the same for every generator.
 """
 
 DEFAULT_METRIC = {"open": "rms_error", "closed": "istae"}
 """The metric that ranks the settings when ``--metric`` is not given (and picks the overlays)."""
+
+DEFAULT_PARETO = {"open": ("lag_s", "rms_d2q"), "closed": ("rise_time_s", "effort_tv")}
+"""The two metrics of the Pareto front when ``--pareto`` is not given: lag against roughness.
+
+Open loop: ``lag_s``, the delay that best aligns q with the setpoint (seconds behind
+it), against ``rms_d2q``, the RMS second difference of q (how rough the reference
+is, measured on q itself, so no generator's formula for q̈ can fake it). Closed
+loop: ``rise_time_s`` (the response's 10-90 % rise time, on the setpoint's steps)
+against ``effort_tv`` (the total variation of the controller's command)."""
 
 PAPER_DEFAULT_OPEN_LOOP = "mcs:ratio=0.06"
 """The paper's MCS setting (its quadrotor's inner loop), overlaid in open-loop recordings."""
@@ -164,6 +184,9 @@ class SweepJob(Sampling):
     """A TOML file of plant parameters."""
     metric: str | None = None
     """``--metric``: the ranking metric; None: :data:`DEFAULT_METRIC`."""
+    pareto: tuple[str, str] | None = None
+    """``--pareto X,Y``: the lag-like and the roughness-like metric of the front; None:
+    :data:`DEFAULT_PARETO`."""
     jobs: int | None = 1
     """Worker processes; None: one per CPU, at most one per log; 1: in this process."""
     cluster: str | None = None
@@ -174,6 +197,8 @@ class SweepJob(Sampling):
     """``--summary``: the per-setting aggregates (.csv or .parquet)."""
     rrd: Path | None = None
     """``--rrd``: the Rerun recording."""
+    plot: Path | None = None
+    """``--plot``: a PNG of the Pareto front (matplotlib)."""
     overlays: int = 3
     """How many of the best settings the recording overlays (besides the paper's default)."""
     overlay_logs: int = 4
@@ -199,20 +224,37 @@ class SweepReport:
     ``gains_given`` (the keys set by the grid or ``--gains``; the others are the paper's for the filter),
     then the metrics, then (closed loop) ``undefined`` (JSON: metric -> why it is NaN) and
     ``not_applicable`` (the NaN metrics that are the setpoint's or the plant's, not the run's: comma-
-    separated)."""
+    separated), (open loop) ``not_meaningful`` (JSON: metric -> why it does not rank this setting,
+    :func:`mcs_replay.pareto.not_meaningful`; the value is kept), and ``pareto`` (bool: the setting is
+    on this log's and axis's Pareto front of :attr:`pareto_metrics`, by the row's own values)."""
     aggregates: list[dict[str, Any]]
     """One per setting × axis: ``setting``, ``filter``, ``axis``, parameters, ``gains``, ``n_logs``,
-    ``<metric>_mean``, ``_median``, ``_worst`` per metric (module docstring) and ``undefined`` (JSON:
-    metric -> why its mean is NaN)."""
+    ``<metric>_mean``, ``_median``, ``_worst`` per metric (module docstring), ``undefined`` (JSON:
+    metric -> why its mean is NaN), ``not_meaningful`` (JSON: metric -> why it does not rank the setting,
+    on any log) and ``pareto`` (bool: on the axis's front of the means)."""
     best: list[dict[str, Any]]
     """One per axis × ranked metric: ``axis``, ``metric``, ``unit``, ``setting`` (None if no setting has a
-    finite mean), ``mean``, ``median``, ``worst``, ``gains`` and ``undefined`` (why the mean is NaN,
-    ``""`` if it is not)."""
+    finite mean among those it is meaningful for), ``mean``, ``median``, ``worst``, ``gains``,
+    ``undefined`` (why the mean is NaN, ``""`` if it is not), ``n_excluded`` (the settings the metric
+    does not rank: :attr:`excluded`), ``on_front`` (the setting is on the Pareto front) and ``edge``
+    (``""``, or which swept values of the setting are the ends of their grid: the grid may need
+    extending)."""
     ranked_by: str
     """The ranking metric."""
     ranking: list[dict[str, Any]]
-    """Per axis, every setting by ``ranked_by`` (mean, then worst): ``rank``, ``axis``, ``setting``,
-    ``mean``, ``median``, ``worst``, ``gains``."""
+    """Per axis, every setting the ranking metric is meaningful for, by it (mean, then worst): ``rank``,
+    ``axis``, ``setting``, ``mean``, ``median``, ``worst``, ``gains``, ``on_front``."""
+    excluded: list[dict[str, Any]]
+    """The settings a metric does not rank: ``axis``, ``setting``, ``metrics`` (the names, in table order)
+    and ``reason`` (:func:`mcs_replay.pareto.not_meaningful`), one per axis, setting and reason."""
+    pareto_metrics: tuple[str, str]
+    """The front's two metrics: the lag-like one (x), the roughness-like one (y); both lower is better."""
+    pareto: list[dict[str, Any]]
+    """The Pareto front of the means, per axis sorted by x: ``axis``, ``setting``, ``x``, ``y`` (the two
+    means), ``gains``, ``edge`` (as in :attr:`best`)."""
+    pareto_notes: list[dict[str, Any]]
+    """Per axis: ``axis``, ``n_settings``, ``n_front``, ``left_out`` (settings never on the front: a mean
+    NaN or infinite, or a metric not meaningful for them) and ``why`` (one line, ``""`` if none)."""
     logs: list[dict[str, Any]]
     """Per log: ``log``, ``rate_hz``, ``rate_reason``, ``n_ticks``, ``frame`` and ``frame_reason`` (closed
     loop; ``""`` open loop or for a plant without a frame)."""
@@ -300,7 +342,8 @@ def _open_loop_metrics(settings: Sequence[Setting], x: np.ndarray, q0: float,
                           "rms_error": float(st.rms_error[j]),
                           "rms_qd": float(st.rms_qd[j]), "peak_qd": float(st.peak_qd[j]),
                           "rms_qdd": float(st.rms_qdd[j]), "peak_qdd": float(st.peak_qdd[j]),
-                          "rms_jerk": float(st.rms_jerk[j]), "noise_gain_q": float(g[0]),
+                          "rms_jerk": float(st.rms_jerk[j]), "rms_d2q": rms_d2q(st.q[j], h0),
+                          "noise_gain_q": float(g[0]),
                           "noise_gain_qd": float(g[1]), "noise_gain_qdd": float(g[2])}
     for i, s in enumerate(settings):
         if out[i] is not None:
@@ -308,8 +351,31 @@ def _open_loop_metrics(settings: Sequence[Setting], x: np.ndarray, q0: float,
         res = get_filter(s.filter.name)(x, h0, q0=q0, **s.filter.params)
         g = gains(i)
         out[i] = {"lag_s": best_lag(x, res.q, h0, lag_window(i)), **output_stats(x, h0, res),
-                  "noise_gain_q": float(g[0]), "noise_gain_qd": float(g[1]), "noise_gain_qdd": float(g[2])}
+                  "rms_d2q": rms_d2q(res.q, h0), "noise_gain_q": float(g[0]), "noise_gain_qd": float(g[1]),
+                  "noise_gain_qdd": float(g[2])}
     return [o for o in out if o is not None]
+
+
+def rms_d2q(q: np.ndarray, h0: float) -> float:
+    """The roughness of a reference: RMS of its second difference over the tick period squared.
+
+    Parameters
+    ----------
+    q : numpy.ndarray
+        Shape (n,): the reference at each tick, unit x.
+    h0 : float
+        The tick period, s.
+
+    Returns
+    -------
+    float
+        RMS over k = 2 .. n-1 of ``(q[k] - 2 q[k-1] + q[k-2]) / h0²``, x/s²; NaN for fewer than 3 ticks.
+    """
+    q = np.asarray(q, dtype=np.float64)
+    if q.shape[0] < 3:
+        return math.nan
+    d = (q[2:] - 2.0 * q[1:-1] + q[:-2]) / (h0 * h0)
+    return float(np.sqrt(np.mean(d * d)))
 
 
 def _runs(plant: Any, settings: Sequence[Setting], gains: dict[str, float]) -> list[Run]:
@@ -386,6 +452,8 @@ def _initial(sampled: SampledLog, axis: str) -> float:
 
 
 def _open_loop_rows(task: _Task, sampled: SampledLog) -> list[dict[str, Any]]:
+    from ..filters import get_filter
+    from ..pareto import not_meaningful
     from ..ticks import window_columns
 
     h0 = sampled.grid.h0
@@ -393,12 +461,15 @@ def _open_loop_rows(task: _Task, sampled: SampledLog) -> list[dict[str, Any]]:
     rows = []
     per_axis = {a: _open_loop_metrics(task.settings, x, _initial(sampled, a), h0)
                 for a, x in sampled.setpoints.items()}
+    names = [m.name for m in OPEN_LOOP_METRICS]
     for i, s in enumerate(task.settings):
+        excluded = json.dumps(not_meaningful(get_filter(s.filter.name), s.filter.params, h0, names),
+                              sort_keys=True, ensure_ascii=False)
         for axis, metrics in per_axis.items():
             rows.append({"log": str(task.log), "setting": s.label, "filter": s.filter.name, "axis": axis,
                          **_param_columns(s, None), "rate_hz": sampled.rate.rate_hz,
                          "n_ticks": len(sampled.grid), **window,
-                         **metrics[i]})
+                         **metrics[i], "not_meaningful": excluded})
     return rows
 
 
@@ -509,7 +580,8 @@ def aggregate_rows(rows: Sequence[dict[str, Any]], metrics: Sequence[Metric]) ->
     for mine in groups.values():
         first = mine[0]
         agg = {k: v for k, v in first.items() if k not in names
-               and k not in ("log", "n_ticks", "rate_hz", "undefined", "not_applicable")
+               and k not in ("log", "n_ticks", "rate_hz", "undefined", "not_applicable", "not_meaningful",
+                             "pareto")
                and k not in _WINDOW_COLUMNS}
         agg["n_logs"] = len(mine)
         out.append(agg)
@@ -536,7 +608,19 @@ def aggregate_rows(rows: Sequence[dict[str, Any]], metrics: Sequence[Metric]) ->
                 if reason:
                     why[m.name] = reason if len(mine) == 1 else f"on every log; e.g. {reason}"
         agg["undefined"] = json.dumps(why, sort_keys=True)
+        excluded: dict[str, str] = {}
+        for r in mine:
+            for k, v in _excluded(r).items():
+                excluded.setdefault(k, v)
+        if any("not_meaningful" in r for r in mine):
+            agg["not_meaningful"] = json.dumps(excluded, sort_keys=True, ensure_ascii=False)
     return out
+
+
+def _excluded(row: dict[str, Any]) -> dict[str, str]:
+    """A row's or an aggregate's ``not_meaningful``: metric -> why it does not rank the setting."""
+    text = row.get("not_meaningful") or "{}"
+    return json.loads(text) if isinstance(text, str) else dict(text)
 
 
 def _rank_key(a: dict[str, Any], name: str) -> tuple[float, float]:
@@ -553,29 +637,163 @@ def _gains_cell(a: dict[str, Any]) -> str:
 def _rank(aggregates: Sequence[dict[str, Any]], name: str) -> list[dict[str, Any]]:
     out = []
     for axis in dict.fromkeys(a["axis"] for a in aggregates):
-        mine = sorted((a for a in aggregates if a["axis"] == axis), key=lambda a: _rank_key(a, name))
+        mine = sorted((a for a in aggregates if a["axis"] == axis and name not in _excluded(a)),
+                      key=lambda a: _rank_key(a, name))
         for i, a in enumerate(mine):
             out.append({"rank": i + 1, "axis": axis, "setting": a["setting"], "mean": a[f"{name}_mean"],
-                        "median": a[f"{name}_median"], "worst": a[f"{name}_worst"], "gains": _gains_cell(a)})
+                        "median": a[f"{name}_median"], "worst": a[f"{name}_worst"], "gains": _gains_cell(a),
+                        "on_front": bool(a.get("pareto", False))})
     return out
 
 
-def _best(aggregates: Sequence[dict[str, Any]], metrics: Sequence[Metric]) -> list[dict[str, Any]]:
+def _edges(setting: Setting | None, grids: Sequence[GridSpec]) -> str:
+    """Which of a setting's swept values are the first or last of their grid (``""``: none)."""
+    if setting is None or setting.grid >= len(grids):
+        return ""
+    grid = grids[setting.grid]
+    out = []
+    for ax, i in zip(grid.axes, setting.index, strict=True):
+        if not ax.swept:
+            continue
+        if i == 0 or i == len(ax.values) - 1:
+            end = "first" if i == 0 else "last"
+            numeric = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in ax.values)
+            what = ("lowest" if i == 0 else "highest") if numeric and list(ax.values) == sorted(ax.values) \
+                else end
+            out.append(f"{ax.key}={ax.texts[i]} is the {what} value swept")
+    return "; ".join(out)
+
+
+def _best(aggregates: Sequence[dict[str, Any]], metrics: Sequence[Metric], grids: Sequence[GridSpec],
+          by_label: dict[str, Setting]) -> list[dict[str, Any]]:
     out = []
     for axis in dict.fromkeys(a["axis"] for a in aggregates):
-        mine = [a for a in aggregates if a["axis"] == axis]
+        every = [a for a in aggregates if a["axis"] == axis]
         for m in metrics:
             if m.lower_is_better is None:
                 continue
-            top = min(mine, key=lambda a, m=m: _rank_key(a, m.name))
-            ok = math.isfinite(top[f"{m.name}_mean"])
+            mine = [a for a in every if m.name not in _excluded(a)]
+            top = min(mine, key=lambda a, m=m: _rank_key(a, m.name)) if mine else None
+            ok = top is not None and math.isfinite(top[f"{m.name}_mean"])
+            # an edge only means something for a pick of its own: a tie (fd's lag, 0 at every tau) is none
+            tied = ok and top is not None and sum(
+                _rank_key(a, m.name) == _rank_key(top, m.name) for a in mine) > 1
             why = "" if ok else next((_reasons(a).get(m.name) for a in mine if _reasons(a).get(m.name)), "")
+            if not mine:
+                why = f"not meaningful for any setting: {_excluded(every[0])[m.name]}"
+            nan = math.nan
             out.append({"axis": axis, "metric": m.name, "unit": m.unit,
-                        "setting": top["setting"] if ok else None,
-                        "mean": top[f"{m.name}_mean"], "median": top[f"{m.name}_median"],
-                        "worst": top[f"{m.name}_worst"], "gains": _gains_cell(top) if ok else "",
-                        "undefined": why})
+                        "setting": top["setting"] if ok and top is not None else None,
+                        "mean": top[f"{m.name}_mean"] if top is not None else nan,
+                        "median": top[f"{m.name}_median"] if top is not None else nan,
+                        "worst": top[f"{m.name}_worst"] if top is not None else nan,
+                        "gains": _gains_cell(top) if ok and top is not None else "",
+                        "undefined": why, "n_excluded": len(every) - len(mine),
+                        "on_front": bool(ok and top is not None and top.get("pareto", False)),
+                        "edge": _edges(by_label.get(top["setting"]), grids)
+                        if ok and top is not None and not tied else ""})
     return out
+
+
+def _excluded_list(aggregates: Sequence[dict[str, Any]], metrics: Sequence[Metric]) -> list[dict[str, Any]]:
+    order = [m.name for m in metrics]
+    out: dict[tuple[str, str, str], list[str]] = {}
+    for a in aggregates:
+        for name, reason in _excluded(a).items():
+            out.setdefault((a["axis"], a["setting"], reason), []).append(name)
+    return [{"axis": axis, "setting": setting, "reason": reason,
+             "metrics": sorted(names, key=lambda n: order.index(n) if n in order else len(order))}
+            for (axis, setting, reason), names in out.items()]
+
+
+def _front_values(items: Sequence[dict[str, Any]], x: str, y: str,
+                  suffix: str) -> tuple[np.ndarray, np.ndarray]:
+    """The front's coordinates of rows or aggregates; a metric not meaningful for one is NaN."""
+    def value(a: dict[str, Any], name: str) -> float:
+        v = a.get(f"{name}{suffix}")
+        return math.nan if v is None or name in _excluded(a) else float(v)
+
+    return (np.array([value(a, x) for a in items], dtype=np.float64),
+            np.array([value(a, y) for a in items], dtype=np.float64))
+
+
+def _mark_fronts(rows: list[dict[str, Any]], aggregates: list[dict[str, Any]], x: str, y: str,
+                 grids: Sequence[GridSpec], by_label: dict[str, Setting]) -> tuple[list[dict[str, Any]],
+                                                                                  list[dict[str, Any]]]:
+    """Set ``pareto`` on every row (its log's and axis's front) and aggregate (the means'); the fronts."""
+    from ..pareto import pareto_front
+
+    groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    for r in rows:
+        groups.setdefault((r["log"], r["axis"]), []).append(r)
+    for mine in groups.values():
+        fx, fy = _front_values(mine, x, y, "")
+        for r, on in zip(mine, pareto_front(fx, fy), strict=True):
+            r["pareto"] = bool(on)
+    front, notes = [], []
+    for axis in dict.fromkeys(a["axis"] for a in aggregates):
+        mine = [a for a in aggregates if a["axis"] == axis]
+        fx, fy = _front_values(mine, x, y, "_mean")
+        on = pareto_front(fx, fy)
+        for a, o in zip(mine, on, strict=True):
+            a["pareto"] = bool(o)
+        members = sorted((i for i in range(len(mine)) if on[i]), key=lambda i: (fx[i], fy[i]))
+        front += [{"axis": axis, "setting": mine[i]["setting"], "x": float(fx[i]), "y": float(fy[i]),
+                   "gains": _gains_cell(mine[i]), "edge": _edges(by_label.get(mine[i]["setting"]), grids)}
+                  for i in members]
+        bad = ~(np.isfinite(fx) & np.isfinite(fy))
+        reasons: dict[str, int] = {}
+        for i in np.flatnonzero(bad):
+            a = mine[i]
+            for name, v in ((x, fx[i]), (y, fy[i])):
+                if name in _excluded(a):
+                    why = f"{name} not meaningful ({_excluded(a)[name]})"
+                elif v != v:
+                    why = f"{name} undefined" + (f" ({_reasons(a)[name]})" if _reasons(a).get(name) else "")
+                elif not math.isfinite(v):
+                    why = f"{name} NaN on some log (a run's NaN counts as +inf)"
+                else:
+                    continue
+                reasons[why] = reasons.get(why, 0) + 1
+                break
+        why_text = "; ".join(f"{n} setting{'s' if n > 1 else ''}: {w}" for w, n in reasons.items())
+        notes.append({"axis": axis, "n_settings": len(mine), "n_front": len(members),
+                      "left_out": int(bad.sum()), "why": why_text})
+    return front, notes
+
+
+def parse_pareto(text: str | None, closed_loop: bool) -> tuple[str, str]:
+    """Parse ``--pareto X,Y``: the front's two metrics.
+
+    Parameters
+    ----------
+    text : str or None
+        ``X,Y``, two ranked metric names; None or empty: :data:`DEFAULT_PARETO`.
+    closed_loop : bool
+        With a plant (the closed-loop metrics).
+
+    Returns
+    -------
+    tuple of str
+        ``(x, y)``.
+
+    Raises
+    ------
+    SpecError
+        If it is not two different ranked metrics of the sweep's kind.
+    """
+    if not text or not text.strip():
+        return DEFAULT_PARETO["closed" if closed_loop else "open"]
+    parts = [p.strip() for p in text.split(",")]
+    ranked = [m.name for m in metric_table(closed_loop) if m.lower_is_better is not None]
+    if len(parts) != 2 or parts[0] == parts[1]:
+        raise SpecError(f"{text!r} is not two different metrics X,Y (e.g. "
+                        f"{','.join(DEFAULT_PARETO['closed' if closed_loop else 'open'])})", where="--pareto")
+    for p in parts:
+        if p not in ranked:
+            raise SpecError(f"unknown metric {p!r} ({'closed' if closed_loop else 'open'}-loop metrics: "
+                            f"{', '.join(ranked)})", where="--pareto")
+    return parts[0], parts[1]
 
 
 def metric_table(closed_loop: bool) -> tuple[Metric, ...]:
@@ -601,7 +819,7 @@ def metric_table(closed_loop: bool) -> tuple[Metric, ...]:
 def _check_outputs(job: SweepJob) -> None:
     from ..io.atomic import check_not_input
 
-    outs = [p for p in (job.table, job.summary, job.rrd) if p is not None]
+    outs = [p for p in (job.table, job.summary, job.rrd, job.plot) if p is not None]
     for out in outs:
         check_not_input(out, job.logs)
     for p in (job.table, job.summary):
@@ -609,6 +827,14 @@ def _check_outputs(job: SweepJob) -> None:
             raise OutputError("a table must end in .csv or .parquet", source=str(p))
     if job.rrd is not None and job.rrd.suffix.lower() != ".rrd":
         raise OutputError("the Rerun recording must end in .rrd", source=str(job.rrd))
+    if job.plot is not None:
+        if job.plot.suffix.lower() != ".png":
+            raise OutputError("the plot of the Pareto front must end in .png", source=str(job.plot))
+        try:
+            import matplotlib  # noqa: F401
+        except ImportError:
+            raise OutputError("--plot needs matplotlib (pip install matplotlib)",
+                              source=str(job.plot)) from None
     if len({p.resolve() for p in outs}) != len(outs):
         raise OutputError("two outputs name the same file", source=str(outs[0]))
     if any(p.suffix.lower() == ".parquet" for p in outs):
@@ -720,6 +946,7 @@ def run_sweep_job(job: SweepJob, progress: Progress | None = None) -> SweepRepor
     if ranked_by not in ranked:
         raise SpecError(f"unknown metric {ranked_by!r} ({'closed' if closed else 'open'}-loop metrics: "
                         f"{', '.join(ranked)})", where="--metric")
+    pareto_metrics = parse_pareto(",".join(job.pareto) if job.pareto else None, closed)
     workers = _workers(job)
     _check_outputs(job)
     params = None
@@ -776,8 +1003,11 @@ def run_sweep_job(job: SweepJob, progress: Progress | None = None) -> SweepRepor
         text = {s.label: _gains_text({**gains, **s.gains}, s.filter.name) for s in settings}
         for a in aggregates:
             a["gains_text"] = text.get(a["setting"], "")
-    best = _best(aggregates, metrics)
+    by_label = {s.label: s for s in settings}
+    front, front_notes = _mark_fronts(rows, aggregates, *pareto_metrics, grids, by_label)
+    best = _best(aggregates, metrics, grids, by_label)
     ranking = _rank(aggregates, ranked_by)
+    excluded = _excluded_list(aggregates, metrics)
     for a in aggregates:
         a.pop("gains_text", None)
     written: list[Path] = []
@@ -786,19 +1016,24 @@ def run_sweep_job(job: SweepJob, progress: Progress | None = None) -> SweepRepor
             _write_table(path, data, metrics)
             written.append(path)
             progress.info(f"wrote {path}")
-    report = SweepReport(settings, metrics, closed, rows, aggregates, best, ranked_by, ranking, logs, written)
+    report = SweepReport(settings, metrics, closed, rows, aggregates, best, ranked_by, ranking, excluded,
+                         pareto_metrics, front, front_notes, logs, written)
     if job.rrd is not None:
         progress.stage(f"writing {job.rrd}")
         _write_rrd(job, report, grids, plant, params, gains)
         written.append(job.rrd)
         progress.info(f"wrote {job.rrd}")
+    if job.plot is not None:
+        _write_plot(job.plot, report)
+        written.append(job.plot)
+        progress.info(f"wrote {job.plot}")
     return report
 
 
 _ID_COLUMNS = ("log", "setting", "filter", "axis")
 _WINDOW_COLUMNS = ("window_start_s", "window_end_s", "window_start_log_time_ns", "window_end_log_time_ns")
 _META_COLUMNS = (*_WINDOW_COLUMNS, "rate_hz", "n_ticks", "n_logs", "mode", "setpoint_mode", "kinematics",
-                 "frame", "gains", "gains_given", "undefined", "not_applicable")
+                 "frame", "gains", "gains_given", "undefined", "not_applicable", "not_meaningful", "pareto")
 
 
 def _write_table(path: Path, rows: Sequence[dict[str, Any]], metrics: Sequence[Metric]) -> None:
@@ -823,6 +1058,49 @@ _COLORS = [(70, 160, 255), (255, 120, 60), (90, 210, 120), (160, 120, 255), (60,
 _PAPER_COLOR = (235, 85, 160)
 _MAX_GROUPS = 8
 _NOTE_PATH = "notes"
+_FRONT_NOTE_PATH = "pareto_notes"
+
+
+def _front_text(report: SweepReport) -> str:
+    """The front tab's note: what the axes are, the front sorted by x, and what was left out."""
+    xm, ym = report.pareto_metrics
+    lines = [f"Pareto front: the settings no other beats in both {xm} (x) and {ym} (y), lower is better in "
+             "both (red, joined in order of x; grey: dominated). Hover a point for its setting."]
+    for note in report.pareto_notes:
+        lines.append(f"{note['axis']}: {note['n_front']} of {note['n_settings']} on the front"
+                     + (f"; never on it: {note['why']}" if note["why"] else ""))
+        lines += [f"  {f['setting']}: {xm} {f['x']:.4g}, {ym} {f['y']:.4g}"
+                  + (f" ({f['edge']})" if f["edge"] else "")
+                  for f in report.pareto if f["axis"] == note["axis"]][:40]
+    return "\n".join(lines)
+
+
+def _front_data(report: SweepReport) -> list[dict[str, Any]]:
+    """Per axis, what a picture of the front needs: labels, x and y means (NaN: not drawn), on the front."""
+    units = {m.name: m.unit for m in report.metrics}
+    xm, ym = report.pareto_metrics
+    n_logs = len(report.logs)
+    out = []
+    for note in report.pareto_notes:
+        mine = [a for a in report.aggregates if a["axis"] == note["axis"]]
+        x, y = _front_values(mine, xm, ym, "_mean")
+        over = f", mean over {n_logs} logs" if n_logs > 1 else ""
+        out.append({"axis": note["axis"], "labels": tuple(a["setting"] for a in mine), "x": x, "y": y,
+                    "on_front": np.array([bool(a.get("pareto")) for a in mine]),
+                    "x_label": f"{xm} [{units.get(xm, '')}]", "y_label": f"{ym} [{units.get(ym, '')}]",
+                    "title": f"{note['axis']}: {note['n_front']} of {note['n_settings']} settings on the "
+                             f"front{over}"})
+    return out
+
+
+def _write_plot(path: Path, report: SweepReport) -> None:
+    from ..io.pareto_plot import FrontPlot, write_front_png
+
+    panels = [FrontPlot(d["title"], d["x_label"], d["y_label"], d["x"], d["y"], d["on_front"], d["labels"])
+              for d in _front_data(report)]
+    loop = "closed" if report.closed_loop else "open"
+    write_front_png(path, panels, title=f"Pareto front of {len(report.settings)} settings ({loop} loop): "
+                                        f"{report.pareto_metrics[0]} against {report.pareto_metrics[1]}")
 
 
 def _overlay_settings(report: SweepReport, n: int) -> list[str]:
@@ -887,6 +1165,7 @@ def _write_rrd(job: SweepJob, report: SweepReport, grids: Sequence[GridSpec], pl
         TIMELINE,
         Panel,
         PanelGroup,
+        Scatter,
         Series,
         entity_path,
         robust_range,
@@ -902,6 +1181,16 @@ def _write_rrd(job: SweepJob, report: SweepReport, grids: Sequence[GridSpec], pl
     tabs: list[PanelGroup] = []
     first_timeline = None
     grid_names = _grid_names(grids)
+    scatters: list[Scatter] = []
+
+    # the Pareto front first: the tab the recording opens on
+    front_panels = [Panel("note", (_FRONT_NOTE_PATH,), kind="text")]
+    for d in _front_data(report):
+        path = entity_path("pareto", d["axis"])
+        scatters.append(Scatter(path, d["x"], d["y"], d["on_front"], d["labels"], d["x_label"], d["y_label"],
+                                color=_PAPER_COLOR))
+        front_panels.append(Panel(d["title"], (path,), kind="scatter"))
+    tabs.append(PanelGroup("Pareto front", tuple(front_panels), (0.2,) + (1.0,) * (len(front_panels) - 1)))
 
     def timed(path: str, name: str, color: tuple[int, int, int], t_ns: np.ndarray, values: np.ndarray,
               width: float = 2.0, step: bool = False) -> None:
@@ -998,7 +1287,8 @@ def _write_rrd(job: SweepJob, report: SweepReport, grids: Sequence[GridSpec], pl
     with atomic_output(job.rrd) as tmp:
         write_recording(tmp, series, tabs, app_id="mcs-replay-sweep",
                         recording_name=f"sweep of {len(report.settings)} settings over {n_logs} logs",
-                        texts={_NOTE_PATH: note}, timeline=first_timeline or TIMELINE)
+                        texts={_NOTE_PATH: note, _FRONT_NOTE_PATH: _front_text(report)},
+                        timeline=first_timeline or TIMELINE, scatters=scatters)
 
 
 def _grid_names(grids: Sequence[GridSpec]) -> list[str]:

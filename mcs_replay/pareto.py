@@ -1,0 +1,258 @@
+"""What a ranking of generator settings may use: the metrics meaningful for a setting, and the Pareto front.
+
+Numeric core (no io, no CLI, no job), used by ``sweep``.
+
+**Metrics that are not meaningful for a setting.** A metric of a generator's
+output ranks settings only if that output depends on the setpoint. The rule,
+:func:`constant_outputs`: an output (q, q̇ or q̈) whose response to the setpoint
+is identically zero *by construction of the generator* -- whatever the log --
+is constant, and every metric of it (its RMS, its peak, its noise gain, the
+jerk computed from it) measures the generator's formula, not the signal's
+smoothness. For a linear generator (:class:`~mcs_replay.filters.LinearForm`
+``s' = A s + B x``, ``y = C s + D x``) that is exact: output ``r`` does not
+depend on the input iff its Markov parameters ``D_r`` and ``C_r A^k B`` vanish for
+``k = 0 .. m-1`` (by Cayley–Hamilton the later ones are combinations of these).
+They are compared, made dimensionless by ``h0^r``, with :data:`ZERO_TOL` times
+the largest of q's (so ``h`` given in seconds, where h0/h is 0.5 only to rounding,
+is caught too). Which settings it catches:
+
+- ``mcs`` at ``h0/h = 0.5`` exactly: q̈ (the paper's eq. 21: q̈ = (6 - 12 h0/h)/h ·
+  ((x - q)/h - q̇); in :func:`mcs_replay.filters.mcs_coefficients` c1 = c2 = 0): every
+  q̈ metric (``rms_qdd``, ``peak_qdd``, ``rms_jerk``, ``noise_gain_qdd``) is 0 for
+  every log. q and q̇ are never constant for 0 < h0/h < 1 (λ1 = 3r² - 2r³ > 0,
+  b1 = 6r(1 - r)/h > 0).
+- ``sg`` of ``order=0`` (q̇ and q̈) and ``order=1`` (q̈): the fitted polynomial has no
+  such derivative.
+
+A second, declared rule (:func:`declared_not_meaningful`): ``mcs`` at ``h0/h > 0.5``
+-- the paper's remark after Lemma 3 bounds h0/h < 0.5 for the second derivative:
+the factor 6 - 12 h0/h of eq. 21 is negative, so q̈ has the sign opposite to the
+spline's pull toward the setpoint; its metrics are not those of an acceleration.
+
+Generators without a linear form (``levant``, ``ruckig``) are not checked by the
+first rule: their derivatives are states of their own integrators and depend on
+the setpoint. A metric of q itself (the lag, the tracking error, the second
+difference of q) is never excluded: a generator that passes q = x (``fd``,
+``bd``) really has no lag.
+
+These are different from the *undefined* values of :mod:`mcs_replay.metrics`
+(a NaN with its reason: no step in the setpoint, no command): those are the
+signal's, these the generator's; the value is kept as computed, and only the
+ranking and the front leave it out.
+
+**Pareto front.** :func:`pareto_front` marks the settings that no other setting
+beats in both of two lower-is-better metrics (e.g. lag and roughness): the
+trade-off curve a user picks from, instead of one winner per metric, each at
+one end of the grid.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from .filters import FilterDef, LinearForm
+
+__all__ = [
+    "BOUND_TOL",
+    "OUTPUT_OF_METRIC",
+    "ZERO_TOL",
+    "at_bounds",
+    "constant_outputs",
+    "declared_not_meaningful",
+    "not_meaningful",
+    "pareto_front",
+]
+
+ZERO_TOL = 1e-9
+"""An output's dimensionless Markov parameters below this fraction of q's largest count as zero."""
+
+OUTPUTS = ("q", "qd", "qdd")
+_SYMBOL = {"q": "q", "qd": "q̇", "qdd": "q̈"}
+
+OUTPUT_OF_METRIC: dict[str, str] = {
+    "rms_qd": "qd", "peak_qd": "qd", "noise_gain_qd": "qd",
+    "rms_qdd": "qdd", "peak_qdd": "qdd", "rms_jerk": "qdd", "noise_gain_qdd": "qdd",
+}
+"""The open-loop metrics that measure one of the generator's own derivative outputs, and which.
+
+The others (``lag_s``, ``rms_error``, ``noise_gain_q``, ``rms_d2q``) measure q, which
+every generator computes from the setpoint, so no rule excludes them."""
+
+
+def constant_outputs(form: LinearForm, h0: float, tol: float = ZERO_TOL) -> list[str]:
+    """The outputs of a linear generator that do not depend on its input at all (constant by construction).
+
+    Parameters
+    ----------
+    form : LinearForm
+        The generator's recursion at tick period ``h0``.
+    h0 : float
+        The tick period, s (makes q̇'s and q̈'s Markov parameters dimensionless: × h0, × h0²).
+    tol : float
+        The fraction of q's largest Markov parameter below which one counts as zero.
+
+    Returns
+    -------
+    list of str
+        Among ``"q"``, ``"qd"``, ``"qdd"``: those whose Markov parameters ``D_r``,
+        ``C_r B``, ..., ``C_r A^(m-1) B`` are all zero (module docstring).
+    """
+    m = form.order
+    markov = np.empty((3, m + 1))
+    markov[:, 0] = form.D
+    v = np.asarray(form.B, dtype=np.float64)
+    for k in range(m):
+        markov[:, k + 1] = form.C @ v
+        v = form.A @ v
+    markov = np.abs(markov) * (h0 ** np.arange(3))[:, None]
+    scale = float(np.max(markov[0])) if np.isfinite(markov[0]).all() else math.inf
+    if not (math.isfinite(scale) and scale > 0.0):
+        return []
+    return [OUTPUTS[r] for r in range(3) if float(np.max(markov[r])) <= tol * scale]
+
+
+def declared_not_meaningful(name: str, resolved: Mapping[str, Any]) -> dict[str, str]:
+    """The outputs a generator's own documentation says are not usable at these parameters.
+
+    Parameters
+    ----------
+    name : str
+        The registered generator's name.
+    resolved : Mapping
+        Its effective parameters (:meth:`~mcs_replay.filters.FilterDef.describe`).
+
+    Returns
+    -------
+    dict
+        Output (``"qd"``, ``"qdd"``) -> why; today only ``mcs`` at h0/h > 0.5 (q̈).
+    """
+    if name == "mcs":
+        r = float(resolved.get("ratio", math.nan))
+        if r > 0.5:
+            return {"qdd": f"h0/h = {r:.4g} > 0.5: the factor 6 - 12 h0/h of the paper's eq. 21 is negative, "
+                           "so q̈ has the wrong sign (the remark after Lemma 3 bounds h0/h < 0.5)"}
+    return {}
+
+
+def not_meaningful(fdef: FilterDef, params: Mapping[str, Any], h0: float,
+                   metrics: list[str] | tuple[str, ...] | None = None) -> dict[str, str]:
+    """The metrics that do not rank a setting, with why (module docstring's two rules).
+
+    Parameters
+    ----------
+    fdef : FilterDef
+        The generator.
+    params : Mapping
+        The setting's parameters as given.
+    h0 : float
+        The tick period, s.
+    metrics : sequence of str, optional
+        The metric names to consider; default every key of :data:`OUTPUT_OF_METRIC`.
+
+    Returns
+    -------
+    dict
+        Metric name -> reason, e.g. ``{"rms_qdd": "q̈ is identically zero by construction ..."}``;
+        empty when every metric is meaningful.
+    """
+    why: dict[str, str] = {}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the generator's own warnings: told when the settings were checked
+        form = fdef.linear_form(h0, 0.0, params) if fdef.linear is not None else None
+        resolved = fdef.describe(h0, params)
+    if form is not None:
+        for out in constant_outputs(form, h0):
+            why[out] = (f"{_SYMBOL[out]} is identically zero by construction of {fdef.name} at these "
+                        "parameters, whatever the setpoint (its response to the setpoint vanishes)")
+    if fdef.name == "mcs" and "qdd" in why:
+        why["qdd"] = (f"q̈ is identically zero by construction at h0/h = {float(resolved['ratio']):.4g}: "
+                      "the factor 6 - 12 h0/h of the paper's eq. 21 vanishes, whatever the setpoint")
+    for out, reason in declared_not_meaningful(fdef.name, resolved).items():
+        why.setdefault(out, reason)
+    names = list(OUTPUT_OF_METRIC) if metrics is None else [m for m in metrics if m in OUTPUT_OF_METRIC]
+    return {m: why[OUTPUT_OF_METRIC[m]] for m in names if OUTPUT_OF_METRIC[m] in why}
+
+
+def pareto_front(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Which points no other point beats in both coordinates (both lower is better).
+
+    A point is on the front unless another has ``x' <= x`` and ``y' <= y`` with one
+    of them strictly smaller; equal points are on it together. A point with a
+    non-finite coordinate (NaN: undefined or excluded; ±inf) is never on the front
+    and beats no other.
+
+    Parameters
+    ----------
+    x, y : numpy.ndarray
+        Shape (n,), float64: the two metrics of each point, any units.
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape (n,), bool: on the front.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    y = np.asarray(y, dtype=np.float64)
+    if x.shape != y.shape or x.ndim != 1:
+        raise ValueError(f"x and y must be one-dimensional of one shape, got {x.shape} and {y.shape}")
+    ok = np.isfinite(x) & np.isfinite(y)
+    idx = np.flatnonzero(ok)
+    front = np.zeros(x.shape, dtype=bool)
+    if not idx.size:
+        return front
+    order = idx[np.lexsort((y[idx], x[idx]))]  # by x, then y
+    best_y = math.inf  # the least y among points with a smaller x (or equal x and smaller y)
+    i = 0
+    while i < order.size:
+        j = i
+        while j + 1 < order.size and x[order[j + 1]] == x[order[i]]:
+            j += 1
+        group = order[i:j + 1]  # one x, sorted by y: only its least y (and ties) can be on the front
+        y_min = y[group[0]]
+        if y_min < best_y:
+            front[group[y[group] == y_min]] = True
+            best_y = y_min
+        i = j + 1
+    return front
+
+
+BOUND_TOL = 1e-3
+"""A value within this fraction of its search span from a bound is at that bound."""
+
+
+def at_bounds(values: Mapping[str, float], bounds: Mapping[str, tuple[float, float]],
+              tol: float = BOUND_TOL) -> dict[str, str]:
+    """Which of a search's best values lie at the edge of their bounds (the optimum may lie beyond).
+
+    Parameters
+    ----------
+    values : Mapping
+        Name -> the best value found.
+    bounds : Mapping
+        Name -> (low, high) searched.
+    tol : float
+        The fraction of ``high - low`` that counts as at a bound.
+
+    Returns
+    -------
+    dict
+        Name -> ``"lower"`` or ``"upper"``, for the names at a bound.
+    """
+    out = {}
+    for name, v in values.items():
+        if name not in bounds:
+            continue
+        lo, hi = (float(b) for b in bounds[name])
+        span = hi - lo
+        if not (math.isfinite(v) and span > 0):
+            continue
+        if v <= lo + tol * span:
+            out[name] = "lower"
+        elif v >= hi - tol * span:
+            out[name] = "upper"
+    return out
