@@ -17,7 +17,7 @@ JOBS = {"filter", "replay", "sweep", "tune", "fit", "reproduce"}
 """The job modules of ``mcs_replay/jobs``; the package's other modules are shared infrastructure."""
 
 CORE = ("signals", "ticks", "spec", "pipeline", "filters", "plants", "controllers", "sim", "metrics",
-        "units", "orientation", "frames", "pairing")
+        "units", "orientation", "frames", "pairing", "pareto")
 """The numeric core: it may import only itself and ``exceptions``/``_resources``."""
 
 EDGES = ("io", "cli", "jobs")
