@@ -173,10 +173,10 @@ def _print_best(report: Any) -> None:
             elif b["edge"]:
                 edges.setdefault(f"{b['setting']} ({b['edge']})", []).append(b["metric"])
         out.print(table)
-        for where, names in edges.items():
-            notes.append(f"at the grid's edge: the best by {', '.join(names)} is {where}: the optimum may "
-                         "lie beyond the grid (extend it); the trade-off between them is the Pareto front "
-                         "below")
+        if edges:
+            notes.append("best picks at the grid's edge (the optimum may lie beyond it: extend the grid; the "
+                         "trade-off between the metrics is the Pareto front below):")
+            notes += [f"  {', '.join(names)}: {where}" for where, names in edges.items()]
         for line in notes:
             out.print(Text(line))
 

@@ -738,8 +738,12 @@ def _mark_fronts(rows: list[dict[str, Any]], aggregates: list[dict[str, Any]], x
         for a, o in zip(mine, on, strict=True):
             a["pareto"] = bool(o)
         members = sorted((i for i in range(len(mine)) if on[i]), key=lambda i: (fx[i], fy[i]))
+        points = [(fx[i], fy[i]) for i in members]
+        # an edge only means something for a point of its own (fd's q is the setpoint at every tau: a tie)
         front += [{"axis": axis, "setting": mine[i]["setting"], "x": float(fx[i]), "y": float(fy[i]),
-                   "gains": _gains_cell(mine[i]), "edge": _edges(by_label.get(mine[i]["setting"]), grids)}
+                   "gains": _gains_cell(mine[i]),
+                   "edge": _edges(by_label.get(mine[i]["setting"]), grids)
+                   if points.count((fx[i], fy[i])) == 1 else ""}
                   for i in members]
         bad = ~(np.isfinite(fx) & np.isfinite(fy))
         reasons: dict[str, int] = {}
