@@ -204,13 +204,18 @@ def test_an_undefined_metric_keeps_a_setting_off_the_front(tmp_path):
 
 def test_plot_and_recording_of_the_front(tmp_path):
     png, rrd = tmp_path / "front.png", tmp_path / "sweep.rrd"
-    report = run_sweep_job(_hops_job(grids=["mcs:ratio=0.02:0.5:12", "fd"], plot=png, rrd=rrd, overlays=1,
-                                     overlay_logs=1))
+    report = run_sweep_job(_hops_job(grids=["mcs:ratio=0.02:0.5:12", "fd", "cf2:wn=5,zeta=0.2"], plot=png,
+                                     rrd=rrd, overlays=1, overlay_logs=1))
+    assert not next(a for a in report.aggregates if a["filter"] == "cf2")["pareto"]  # a dominated point
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
     assert png in report.written and rrd in report.written
-    verify = subprocess.run([str(Path(sys.executable).with_name("rerun")), "rrd", "verify", str(rrd)],
-                            capture_output=True, text=True)
+    rerun = str(Path(sys.executable).with_name("rerun"))
+    verify = subprocess.run([rerun, "rrd", "verify", str(rrd)], capture_output=True, text=True)
     assert verify.returncode == 0, verify.stderr
+    printed = subprocess.run([rerun, "rrd", "print", str(rrd)], capture_output=True, text=True).stdout
+    for entity in ("/pareto/roll/front ", "/pareto/roll/dominated ", "/pareto/roll/front_line ",
+                   "/pareto_notes "):
+        assert entity in printed, entity
 
 
 def test_matplotlib_is_imported_only_for_a_plot():

@@ -1076,6 +1076,8 @@ def _front_text(report: SweepReport) -> str:
         lines += [f"  {f['setting']}: {xm} {f['x']:.4g}, {ym} {f['y']:.4g}"
                   + (f" ({f['edge']})" if f["edge"] else "")
                   for f in report.pareto if f["axis"] == note["axis"]][:40]
+    for e in report.excluded[:40]:
+        lines.append(f"not ranked by {', '.join(e['metrics'])} ({e['axis']}): {e['setting']}: {e['reason']}")
     return "\n".join(lines)
 
 
