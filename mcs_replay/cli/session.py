@@ -130,6 +130,8 @@ KEYS: dict[str, Key] = {k.name: k for k in (
     Key("rrd", Kind.PATH, "a Rerun recording to write"),
     Key("table", Kind.PATH, "a metrics table to write"),
     Key("summary", Kind.PATH, "sweep: a summary table to write"),
+    Key("pareto", Kind.STR, "sweep: the Pareto front's two metrics, X,Y (a lag, a roughness)"),
+    Key("plot", Kind.PATH, "sweep: a PNG of the Pareto front to write"),
     Key("json", Kind.PATH, "tune: the history as JSON"),
     Key("quiet", Kind.BOOL, "no progress on stderr"),
 )}
