@@ -72,6 +72,8 @@ ZERO_TOL = 1e-9
 """An output's dimensionless Markov parameters below this fraction of q's largest count as zero."""
 
 OUTPUTS = ("q", "qd", "qdd")
+_EARLY = 8
+"""Markov parameters computed before :func:`constant_outputs` may stop (every output depends on the input)."""
 _SYMBOL = {"q": "q", "qd": "q̇", "qdd": "q̈"}
 
 OUTPUT_OF_METRIC: dict[str, str] = {
@@ -103,17 +105,24 @@ def constant_outputs(form: LinearForm, h0: float, tol: float = ZERO_TOL) -> list
         ``C_r B``, ..., ``C_r A^(m-1) B`` are all zero (module docstring).
     """
     m = form.order
-    markov = np.empty((3, m + 1))
-    markov[:, 0] = form.D
+    weight = h0 ** np.arange(3)
+    markov = np.zeros((3, m + 1))
+    markov[:, 0] = np.abs(form.D) * weight
     v = np.asarray(form.B, dtype=np.float64)
+
+    def constant(upto: int) -> list[str] | None:
+        scale = float(np.max(markov[0, :upto]))
+        if not (math.isfinite(scale) and scale > 0.0):
+            return None
+        return [OUTPUTS[r] for r in range(3) if float(np.max(markov[r, :upto])) <= tol * scale]
+
     for k in range(m):
-        markov[:, k + 1] = form.C @ v
+        markov[:, k + 1] = np.abs(form.C @ v) * weight
         v = form.A @ v
-    markov = np.abs(markov) * (h0 ** np.arange(3))[:, None]
-    scale = float(np.max(markov[0])) if np.isfinite(markov[0]).all() else math.inf
-    if not (math.isfinite(scale) and scale > 0.0):
-        return []
-    return [OUTPUTS[r] for r in range(3) if float(np.max(markov[r])) <= tol * scale]
+        # every output already depends on the input (the usual case): the rest cannot change that
+        if k == min(m, _EARLY) - 1 and constant(k + 2) == []:
+            return []
+    return constant(m + 1) or []
 
 
 def declared_not_meaningful(name: str, resolved: Mapping[str, Any]) -> dict[str, str]:

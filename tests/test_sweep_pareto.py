@@ -76,6 +76,20 @@ def test_the_rule_is_the_generators_not_the_signals():
     assert not_meaningful(FILTERS["mcs"], {"ratio": 0.06}, H0) == {}
 
 
+def test_constant_outputs_reads_every_markov_parameter_of_a_long_delay():
+    from mcs_replay.filters import LinearForm
+
+    m = 12  # a delay line: x reaches the last state after 12 ticks
+    A = np.eye(m, k=-1)
+    B = np.zeros(m)
+    B[0] = 1.0
+    C = np.zeros((3, m))
+    C[0, 0] = 1.0          # q: the first state
+    C[1, m - 1] = 1.0      # q̇: the last one only, 11 ticks later
+    form = LinearForm(A=A, B=B, C=C, D=np.zeros(3), s0=np.zeros(m))
+    assert constant_outputs(form, H0) == ["qdd"]  # q̈ reads no state: constant; q̇ is not, though late
+
+
 # --------------------------------------------------------------------------------------------------
 # The Pareto front
 # --------------------------------------------------------------------------------------------------
