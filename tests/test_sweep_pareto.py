@@ -260,3 +260,22 @@ def test_at_bounds_and_tune_notes():
     assert any("ratio = 0.5 is at its upper bound (0.005:0.5)" in n for n in notes)
     assert any("q̈ is identically zero" in n for n in notes)
     assert _tune_notes(SimpleNamespace(best={"kp": 60.0}, bounds=bounds, best_spec="mcs:kp=60")) == []
+
+
+def test_the_front_of_several_logs_is_the_front_of_the_means(capsys, tmp_path):
+    import shutil
+
+    logs = [tmp_path / "a.ulg", tmp_path / "b.ulg"]
+    for p in logs:
+        shutil.copy(HOPS, p)
+    code, out, err = cli(capsys, "sweep", *map(str, logs), "-s", "roll=vehicle_rates_setpoint.roll",
+                         "-f", "mcs:ratio=0.02:0.5:8", "-f", "cf2:wn=5,zeta=0.2", "--jobs", "1",
+                         "--table", str(tmp_path / "t.csv"), "--summary", str(tmp_path / "s.csv"))
+    assert code == 0, err
+    t, s = pd.read_csv(tmp_path / "t.csv"), pd.read_csv(tmp_path / "s.csv")
+    assert len(t) == 2 * len(s) and (s["n_logs"] == 2).all()
+    # the same flight twice: each log's front is the means' front
+    for log in map(str, logs):
+        assert t[t["log"] == log]["pareto"].tolist() == s["pareto"].tolist()
+    assert not s.set_index("setting").loc["cf2[wn=5,zeta=0.2]", "pareto"]
+    assert "(mean over the logs, lower is better in both; sorted by lag_s)" in out

@@ -38,6 +38,7 @@ mean, median and worst are NaN, with the reason in the aggregate's
 
 from __future__ import annotations
 
+import functools
 import itertools
 import json
 import math
@@ -618,9 +619,15 @@ def aggregate_rows(rows: Sequence[dict[str, Any]], metrics: Sequence[Metric]) ->
 
 
 def _excluded(row: dict[str, Any]) -> dict[str, str]:
-    """A row's or an aggregate's ``not_meaningful``: metric -> why it does not rank the setting."""
+    """A row's or an aggregate's ``not_meaningful``: metric -> why it ranks not the setting (read-only)."""
     text = row.get("not_meaningful") or "{}"
-    return json.loads(text) if isinstance(text, str) else dict(text)
+    return _parse_excluded(text) if isinstance(text, str) else dict(text)
+
+
+@functools.lru_cache(maxsize=1024)
+def _parse_excluded(text: str) -> dict[str, str]:
+    # most settings share "{}" or one of a few reasons: parsed once each
+    return json.loads(text)
 
 
 def _rank_key(a: dict[str, Any], name: str) -> tuple[float, float]:
