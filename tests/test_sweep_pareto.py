@@ -277,5 +277,6 @@ def test_the_front_of_several_logs_is_the_front_of_the_means(capsys, tmp_path):
     # the same flight twice: each log's front is the means' front
     for log in map(str, logs):
         assert t[t["log"] == log]["pareto"].tolist() == s["pareto"].tolist()
-    assert not s.set_index("setting").loc["cf2[wn=5,zeta=0.2]", "pareto"]
+    x, y = s["lag_s_mean"].to_numpy(), s["rms_d2q_mean"].to_numpy()
+    assert s["pareto"].tolist() == pareto_front(x, y).tolist() and s["pareto"].sum() >= 2
     assert "(mean over the logs, lower is better in both; sorted by lag_s)" in out
