@@ -98,7 +98,8 @@ def sweep(
         "default.")] = None,
     plot: Annotated[Path | None, typer.Option(
         "--plot", metavar="FILE.png", show_default="not written",
-        help="A PNG of the Pareto front, one panel per axis (needs matplotlib).")] = None,
+        help="A PNG of the Pareto front, one panel per axis (needs matplotlib: pip install "
+        "'mcs-replay[plot]').")] = None,
     quiet: Annotated[bool, typer.Option(
         "--quiet", "-q", help="No progress on stderr (there is a progress bar when stderr is a terminal, "
         "plain lines otherwise).")] = False,

@@ -102,7 +102,8 @@ def write_front_png(path: Path, panels: Sequence[FrontPlot], *, title: str = "")
         from matplotlib.backends.backend_agg import FigureCanvasAgg
         from matplotlib.figure import Figure
     except ImportError:
-        raise OutputError("--plot needs matplotlib (pip install matplotlib)", source=str(path)) from None
+        raise OutputError("--plot needs matplotlib (pip install 'mcs-replay[plot]')",
+                          source=str(path)) from None
     fig = Figure(figsize=(6.4 * len(panels), 4.8), layout="constrained")
     FigureCanvasAgg(fig)
     axes = fig.subplots(1, len(panels), squeeze=False)[0]

@@ -844,7 +844,7 @@ def _check_outputs(job: SweepJob) -> None:
         try:
             import matplotlib  # noqa: F401
         except ImportError:
-            raise OutputError("--plot needs matplotlib (pip install matplotlib)",
+            raise OutputError("--plot needs matplotlib (pip install 'mcs-replay[plot]')",
                               source=str(job.plot)) from None
     if len({p.resolve() for p in outs}) != len(outs):
         raise OutputError("two outputs name the same file", source=str(outs[0]))
