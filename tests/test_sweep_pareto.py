@@ -129,7 +129,8 @@ def test_rms_d2q_is_the_second_difference_of_q():
 def test_parse_pareto():
     assert parse_pareto(None, False) == DEFAULT_PARETO["open"] == ("lag_s", "rms_d2q")
     assert parse_pareto("rms_error, noise_gain_qd", False) == ("rms_error", "noise_gain_qd")
-    assert parse_pareto(None, True) == ("rise_time_s", "effort_tv")
+    assert parse_pareto(None, True) == ("iae", "effort_tv")
+    assert parse_pareto("rise_time_s,effort_tv", True) == ("rise_time_s", "effort_tv")
     for bad in ("lag_s", "lag_s,lag_s", "lag_s,istae", "a,b,c"):
         with pytest.raises(SpecError):
             parse_pareto(bad, False)

@@ -72,10 +72,11 @@ def sweep(
         help="Rank every setting by this metric and print the top 10 (default ranking: rms_error "
         "open loop, istae closed loop).")] = None,
     pareto: Annotated[str | None, typer.Option(
-        "--pareto", metavar="X,Y", show_default="lag_s,rms_d2q open loop, rise_time_s,effort_tv closed loop",
+        "--pareto", metavar="X,Y", show_default="lag_s,rms_d2q open loop, iae,effort_tv closed loop",
         help="The two metrics of the Pareto front (both lower is better): a lag (x) against a roughness (y); "
         "default open loop lag_s (the delay of q behind the setpoint, s) against rms_d2q (RMS second "
-        "difference of q), closed loop rise_time_s against effort_tv.")] = None,
+        "difference of q), closed loop iae (the tracking error lag costs) against effort_tv (the "
+        "command's total variation); on step setpoints also rise_time_s,effort_tv.")] = None,
     jobs: Annotated[int | None, typer.Option(
         "--jobs", "-j", show_default="one per CPU",
         help="Worker processes over the logs (default: one per CPU, at most one per log).")

@@ -116,14 +116,16 @@ the same roughness from q alone, so it means the same for every generator.
 DEFAULT_METRIC = {"open": "rms_error", "closed": "istae"}
 """The metric that ranks the settings when ``--metric`` is not given (and picks the overlays)."""
 
-DEFAULT_PARETO = {"open": ("lag_s", "rms_d2q"), "closed": ("rise_time_s", "effort_tv")}
+DEFAULT_PARETO = {"open": ("lag_s", "rms_d2q"), "closed": ("iae", "effort_tv")}
 """The two metrics of the Pareto front when ``--pareto`` is not given: lag against roughness.
 
 Open loop: ``lag_s``, the delay that best aligns q with the setpoint (seconds behind
 it), against ``rms_d2q``, the RMS second difference of q (how rough the reference
 is, measured on q itself, so no generator's formula for q̈ can fake it). Closed
-loop: ``rise_time_s`` (the response's 10-90 % rise time, on the setpoint's steps)
-against ``effort_tv`` (the total variation of the controller's command)."""
+loop: ``iae`` (∫|e| dt: what the response's lag behind the setpoint costs; defined for
+every setpoint, where ``rise_time_s`` needs steps, which a real flight's setpoint
+often has none of) against ``effort_tv`` (the total variation of the controller's
+command: how rough what the actuators are asked is)."""
 
 PAPER_DEFAULT_OPEN_LOOP = "mcs:ratio=0.06"
 """The paper's MCS setting (its quadrotor's inner loop), overlaid in open-loop recordings."""
