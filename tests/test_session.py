@@ -169,9 +169,10 @@ quiet = true
 
 
 def test_single_valued_option_refuses_a_list(tmp_path):
-    _write(tmp_path / "s.toml", "measured = ['angle', 'u']\ncommand = ['u']\nplant = 'helicopter'\n")
-    proc = run_cli("fit", str(HELI), "--config", "s.toml", cwd=tmp_path)
-    assert proc.returncode == 2 and "key 'measured': this command takes one --measured" in proc.stderr
+    # (fit's -m takes one per axis since the rate twin; replay's --plant is one)
+    _write(tmp_path / "s.toml", "setpoint = ['setpoint']\nplant = ['helicopter', 'quadrotor']\n")
+    proc = run_cli("replay", str(HELI), "--config", "s.toml", cwd=tmp_path)
+    assert proc.returncode == 2 and "key 'plant'" in proc.stderr, proc.stderr
 
 
 def test_session_with_plant_and_runs_drives_replay(tmp_path):

@@ -107,7 +107,7 @@ KEYS: dict[str, Key] = {k.name: k for k in (
     Key("filter", Kind.SPECS, "filter: reference generators; sweep: grids (-f)"),
     Key("run", Kind.SPECS, "replay/tune: runs of a generator plus gains (--run)"),
     *_declared_keys(),
-    Key("plant", Kind.STR, "the plant model (helicopter, quadrotor)"),
+    Key("plant", Kind.STR, "the plant model (helicopter, quadrotor, quadrotor-rate)"),
     Key("mode", Kind.STR, "quadrotor: position, attitude or rate"),
     Key("frame", Kind.STR, "the log's frame: enu or ned (default: from the log)"),
     Key("kinematics", Kind.STR, "quadrotor: exact or paper"),
@@ -126,11 +126,13 @@ KEYS: dict[str, Key] = {k.name: k for k in (
     Key("jobs", Kind.INT, "sweep: worker processes"),
     Key("cluster", Kind.STR, "sweep/tune: a Dask scheduler address"),
     Key("segment", Kind.FLOAT, "fit: multiple-shooting segment, s"),
+    Key("axes", Kind.STR, "fit --plant quadrotor-rate: the axes to fit (roll,pitch,yaw)"),
+    Key("holdout", Kind.FLOAT, "fit --plant quadrotor-rate: the last part of the flown time held out"),
     Key("out", Kind.PATH, "the output file (-o)"),
     Key("rrd", Kind.PATH, "a Rerun recording to write"),
     Key("table", Kind.PATH, "a metrics table to write"),
     Key("summary", Kind.PATH, "sweep: a summary table to write"),
-    Key("json", Kind.PATH, "tune: the history as JSON"),
+    Key("json", Kind.PATH, "tune: the history as JSON; fit --plant quadrotor-rate: the validation report"),
     Key("quiet", Kind.BOOL, "no progress on stderr"),
 )}
 """Every key a session file may hold, by name: the reading options and the window's
