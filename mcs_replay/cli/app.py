@@ -3,7 +3,11 @@
 Every :class:`~mcs_replay.exceptions.McsReplayError` becomes one line on stderr
 and exit status 2; ``--debug`` adds the traceback. SIGINT, SIGTERM and SIGHUP stop the command the way
 Ctrl-C does (so every unfinished output's temporary file is removed), with one line and exit status
-128 + the signal's number.
+128 + the signal's number, whenever they land (:mod:`mcs_replay._hooks`): during the imports, the
+reading, the work, the writing, the final renames (which are then undone). Every command's outputs are
+one output set (:func:`mcs_replay.io.atomic.output_set`): written to temporary files, renamed together
+when the command has succeeded. Once they are renamed, the process (``python -m mcs_replay``) ignores
+the stop signals: the work is done, the exit status is the command's.
 """
 
 from __future__ import annotations
@@ -18,7 +22,11 @@ from typing import Annotated, Any
 import typer
 
 from .. import __version__
+from .._hooks import SIGNALS, at_stage, catch_stop_signals, ignore_stop_signals, stop_message
 from ..exceptions import McsReplayError
+from ..io.atomic import output_set
+
+at_stage("import")
 
 __all__ = ["State", "app", "main"]
 
@@ -42,6 +50,7 @@ class State:
     argv: list[str] = []  # noqa: RUF012 - the arguments main() was called with
     warned: set[str] = set()  # noqa: RUF012 - the warnings shown in this run (each is shown once)
     signal: int | None = None  # the signal that stopped the command, if one did
+    process: bool = False  # main() is the process's (python -m mcs_replay), not a caller's in-process
 
 
 def _version(value: bool) -> None:
@@ -72,46 +81,40 @@ def _show_warning(message: Warning | str, category: type[Warning], filename: str
     _err(f"mcs-replay: warning: {text}")
 
 
-_STOP_SIGNALS = ("SIGINT", "SIGTERM", "SIGHUP")
-
-
-def _on_signal(signum: int, _frame: Any) -> None:
-    # KeyboardInterrupt, whatever the signal: every `finally` and every library's Ctrl-C cleanup runs
-    # (io/atomic.py removes the temporary file of an unfinished output). Typer turns it into exit 130;
-    # main() then says which signal it was and exits with its own status.
+def _on_signal(signum: int, frame: Any) -> None:
+    # KeyboardInterrupt, whatever the signal (mcs_replay._hooks.on_stop_signal): every `finally` and every
+    # library's Ctrl-C cleanup runs (io/atomic.py removes the temporary files of the outputs). Typer turns
+    # it into exit 130; main() then says which signal it was and exits with its own status. During the
+    # final renames it waits until they are done and undone.
     State.signal = signum
-    raise KeyboardInterrupt
+    from .._hooks import on_stop_signal
+
+    on_stop_signal(signum, frame)
 
 
 def _catch_signals() -> dict[int, Any]:
     """Route the stop signals to :func:`_on_signal`; return the handlers they had."""
-    before: dict[int, Any] = {}
-    for name in _STOP_SIGNALS:
-        sig = getattr(signal, name, None)
-        if sig is None:
-            continue
-        try:
-            old = signal.getsignal(sig)
-            if old is not signal.SIG_IGN:  # nohup'ed: stay immune
-                signal.signal(sig, _on_signal)
-                before[sig] = old
-        except ValueError:  # not the main thread (main() called from a library user's thread)
-            break
-    return before
+    return catch_stop_signals(_on_signal)
 
 
 def _stopped(signum: int) -> None:
-    _err(f"mcs-replay: interrupted by {signal.Signals(signum).name}; unfinished outputs were not written")
+    if State.process:
+        ignore_stop_signals()  # a second Ctrl-C must not cut the message
+    _err(stop_message(signum))
     sys.exit(128 + signum)
 
 
-def main(argv: Sequence[str] | None = None) -> None:
+def main(argv: Sequence[str] | None = None, *, process: bool = False) -> None:
     """Run the CLI; map package errors to one line on stderr and exit status 2.
 
     Parameters
     ----------
     argv : sequence of str, optional
         The arguments (default ``sys.argv[1:]``).
+    process : bool
+        The process's own run (``python -m mcs_replay``, the ``mcs-replay`` script): the stop signals
+        stay caught to the end, and are ignored once the outputs are renamed. False (a caller's
+        in-process run): the caller's handlers are put back at the end.
     """
     from ..exceptions import McsReplayWarning
 
@@ -120,13 +123,16 @@ def main(argv: Sequence[str] | None = None) -> None:
     args = _global_first(list(sys.argv[1:] if argv is None else argv))
     State.argv = args
     State.signal = None
+    SIGNALS.last = None
+    State.process = process
     State.warned = set()
     handlers = _catch_signals()
     try:
         _run(args)
     finally:
-        for sig, old in handlers.items():  # main() called in-process (tests): leave the caller's handlers
-            signal.signal(sig, old if old is not None else signal.SIG_DFL)
+        if not process:  # main() called in-process (tests): leave the caller's handlers
+            for sig, old in handlers.items():
+                signal.signal(sig, old if old is not None else signal.SIG_DFL)
 
 
 def _global_first(args: list[str]) -> list[str]:
@@ -137,10 +143,29 @@ def _global_first(args: list[str]) -> list[str]:
     return ["--debug", *(a for i, a in enumerate(args) if not (i < end and a == "--debug"))]
 
 
+def _committed() -> None:
+    """Every output renamed: a stop signal now finds the work done (the process ignores it)."""
+    if State.process:
+        ignore_stop_signals()
+
+
 def _run(args: list[str]) -> None:
     try:
-        app(args=args, prog_name="mcs-replay")  # Typer handles usage errors itself (exit 2)
-    except SystemExit:
+        broken = False
+        with output_set(on_commit=_committed):  # every output of the command, renamed together at the end
+            try:
+                app(args=args, prog_name="mcs-replay")  # Typer handles usage errors itself (exit 2)
+            except BrokenPipeError:  # stdout closed while the tables print (| head): the outputs stand
+                broken = True
+            finally:
+                if State.signal is None and SIGNALS.last is not None:
+                    State.signal = SIGNALS.last
+        at_stage("done")
+        if broken:
+            sys.exit(0)
+    except SystemExit as e:
+        if e.code in (0, None):
+            at_stage("done")
         if State.signal is not None:
             _stopped(State.signal)
         raise

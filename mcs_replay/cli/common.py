@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Annotated, Any, TypeVar
 import typer
 
 from ..io import ReadOptions
+from ..jobs.preflight import JobLimits
 from ..ticks import Window
 
 if TYPE_CHECKING:
@@ -369,7 +370,9 @@ def log_options(*, read: Collection[str] | None = None, window: bool = True) -> 
 
     The options go before ``--quiet`` (or last); the command is called with a
     :class:`~mcs_replay.io.ReadOptions` as ``read`` and, with ``window``, a
-    :class:`~mcs_replay.ticks.Window` as ``window``.
+    :class:`~mcs_replay.ticks.Window` as ``window``. A command with a ``limits`` parameter also gets
+    the preflight's options (``--force``, ``--memory-budget``) as a
+    :class:`~mcs_replay.jobs.preflight.JobLimits` there.
 
     Parameters
     ----------
@@ -383,9 +386,9 @@ def log_options(*, read: Collection[str] | None = None, window: bool = True) -> 
     callable
         The decorator.
     """
-    groups = [("read", ReadOptions, read), *([("window", Window, None)] if window else [])]
-
     def decorate(func: F) -> F:
+        groups = [("read", ReadOptions, read), *([("window", Window, None)] if window else []),
+                  *([("limits", JobLimits, None)] if "limits" in inspect.signature(func).parameters else [])]
         added = {arg: _declared_options(cls, names) for arg, cls, names in groups}
         own = [p.replace(kind=inspect.Parameter.KEYWORD_ONLY)
                for p in inspect.signature(func, eval_str=True).parameters.values() if p.name not in added]

@@ -82,10 +82,24 @@ def run_demo(out_dir: Path, *, progress: Progress | None = None) -> DemoOutcome:
         out_dir.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise OutputError(f"cannot create the directory: {e.strerror}", source=str(out_dir)) from None
+    jobs = demo_jobs(out_dir)
+    from ..io.atomic import OutputPath, check_outputs, output_set
+
+    check_outputs([OutputPath(p, flag, ()) for _, job in jobs
+                   for flag, p in (("-o", job.out), ("--rrd", job.rrd))],
+                  [job.log for _, job in jobs])  # every output of every job, before the first is read
     reports, written = [], []
-    for title, job in demo_jobs(out_dir):
+    with output_set():  # the demo's files appear together, or none of them
+        reports, written = _run_jobs(jobs, out_dir, progress)
+    return DemoOutcome(reports, written)
+
+
+def _run_jobs(jobs: list[tuple[str, FilterJob]], out_dir: Path,
+              progress: Progress | None) -> tuple[list[tuple[str, FilterReport]], list[Path]]:
+    reports, written = [], []
+    for title, job in jobs:
         report = run_filter_job(job, command_line=["mcs-replay", "demo", str(out_dir)],
                                 progress=progress)
         reports.append((title, report))
         written += report.written
-    return DemoOutcome(reports, written)
+    return reports, written

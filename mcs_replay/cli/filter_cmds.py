@@ -9,6 +9,7 @@ from typing import Annotated, Any
 import typer
 
 from ..io import ReadOptions
+from ..jobs.preflight import DEFAULT_LIMITS, JobLimits
 from ..ticks import Window
 from .app import State, app
 from .common import (
@@ -176,6 +177,7 @@ def filter_(
         help="OUT.mcap (the input plus new channels) or OUT.csv (one row per tick).")] = None,
     rrd: Annotated[Path | None, typer.Option("--rrd", show_default="not written",
                                              help="A Rerun recording to write.")] = None,
+    limits: JobLimits = DEFAULT_LIMITS,
     quiet: QuietOpt = False,
 ) -> None:
     """Sample setpoints causally onto the control grid and run reference generators on them.
@@ -190,7 +192,8 @@ def filter_(
     if out is None and rrd is None:
         raise OutputError("nothing to write: give -o OUT.mcap|OUT.csv and/or --rrd OUT.rrd")
     job = FilterJob(log=log, setpoints=signal_specs(setpoint), measured=signal_specs(measured),
-                    filters=parse_filter_specs(filters), read=read, window=window, out=out, rrd=rrd)
+                    filters=parse_filter_specs(filters), read=read, window=window, out=out, rrd=rrd,
+                    limits=limits)
     stages = Stages(quiet)
     try:
         report = run_filter_job(job, command_line=["mcs-replay", *State.argv], progress=stages)

@@ -28,7 +28,7 @@ def init(
     mcs-replay filter samples/joystick_session.mcap --config session.toml -o out.mcap
     """
     from ..exceptions import OutputError
-    from ..io.atomic import atomic_output
+    from ..io.atomic import OutputPath, atomic_output, check_outputs
     from ..io.readers import log_info
     from .session import closed_loop_choice, load_session, replayable_pairs, starter_text
 
@@ -36,6 +36,7 @@ def init(
         raise OutputError("a session file is .toml", source=str(out))
     if out.exists() and not force:
         raise OutputError("exists (give --force to overwrite it)", source=str(out))
+    check_outputs([OutputPath(out, "-o", (".toml",), "the session file")], [log])  # before reading
     data = log_info(log, read)
     text = starter_text(data, str(log), time_column=read.time_column, time_unit=read.time_unit.value)
     with atomic_output(out) as tmp:

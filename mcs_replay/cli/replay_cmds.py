@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 
 from ..io import ReadOptions
+from ..jobs.preflight import DEFAULT_LIMITS, JobLimits
 from ..ticks import Window
 from .app import State, app
 from .common import (
@@ -67,6 +68,7 @@ def replay(
                                                        help="A Rerun recording to write.")] = None,
     out: Annotated[Path | None, typer.Option("-o", "--out", show_default="not written",
                                                              help="An augmented MCAP to write.")] = None,
+    limits: JobLimits = DEFAULT_LIMITS,
     quiet: QuietOpt = False,
 ) -> None:
     """Replay a log's setpoints through a plant model and controllers; score every run.
@@ -81,7 +83,7 @@ def replay(
                     setpoint_mode=setpoint_mode, frame=parse_frame(frame), kinematics=kinematics,
                     runs=list(runs or []), mode=compare_mode(compare),
                     noise=parse_noise(noise, seed), plant_params=plant_params, read=read, window=window,
-                    out=out, rrd=rrd, table=table, step_detection=step_detection(steps))
+                    out=out, rrd=rrd, table=table, step_detection=step_detection(steps), limits=limits)
     stages = Stages(quiet)
     try:
         report = run_replay_job(job, command_line=["mcs-replay", *State.argv], progress=stages)
@@ -153,11 +155,13 @@ def reproduce(
     from rich.text import Text
 
     from ..exceptions import OutputError
-    from ..io.atomic import atomic_output
+    from ..io.atomic import OutputPath, atomic_output, check_outputs
     from ..jobs.reproduce import TABLE_HEADERS, format_rows, rows_to_json, run_reproduce
 
     if json_out is not None and json_out.suffix.lower() != ".json":
         raise OutputError("the rows go to a .json file", source=str(json_out))
+    check_outputs([OutputPath(json_out, "--json", (".json",), "the rows"),  # before any work
+                   OutputPath(rrd_dir, "--rrd", (), "the recordings' folder", directory=True)])
     stages = Stages(quiet)
     try:
         rows = run_reproduce(experiments or None, rrd_dir=rrd_dir, progress=stages)

@@ -84,11 +84,12 @@ def _declared_keys() -> list[Key]:
     """The keys of the options declared by :class:`~mcs_replay.ticks.Window` and
     :class:`~mcs_replay.io.ReadOptions`: each the field's long flag, its kind the field's type."""
     from ..io import ReadOptions
+    from ..jobs.preflight import JobLimits
     from ..ticks import Window
 
     kinds = {str: Kind.STR, float: Kind.FLOAT, int: Kind.INT, bool: Kind.BOOL, Path: Kind.PATH}
     keys = []
-    for cls in (Window, ReadOptions):
+    for cls in (Window, ReadOptions, JobLimits):
         hints = get_type_hints(cls)
         for f in fields(cls):
             t = next(a for a in (get_args(hints[f.name]) or (hints[f.name],)) if a is not type(None))

@@ -11,11 +11,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .. import __version__
-from ..exceptions import InputError, OutputError
+from ..exceptions import InputError
 from ..io import LogFormat, LogSignals
 from ..pipeline import PipelineResult, run_filters
 from ..signals import SignalSpec
 from ..spec import FilterSpec
+from .preflight import DEFAULT_LIMITS, JobLimits
 from .progress import NullProgress, Progress
 from .sampling import Sampling, sample_log
 
@@ -40,6 +41,8 @@ class FilterJob(Sampling):
     """``-o``: ``.mcap`` or ``.csv``."""
     rrd: Path | None = None
     """``--rrd``."""
+    limits: JobLimits = DEFAULT_LIMITS
+    """``--force`` and ``--memory-budget``: how big the job may be (:mod:`~.preflight`)."""
 
 
 @dataclass(frozen=True)
@@ -57,17 +60,23 @@ class FilterReport:
 
 
 def _check_outputs(job: FilterJob) -> None:
-    from ..io.atomic import check_not_input
+    from ..io.atomic import OutputPath, check_outputs
 
-    for out in (job.out, job.rrd):
-        if out is not None:
-            check_not_input(out, [job.log])
-    if job.out is not None and job.out.suffix.lower() not in (".mcap", ".csv"):
-        raise OutputError("the output must end in .mcap or .csv", source=str(job.out))
-    if job.rrd is not None and job.rrd.suffix.lower() != ".rrd":
-        raise OutputError("the Rerun recording must end in .rrd", source=str(job.rrd))
-    if job.out is not None and job.rrd is not None and job.out.resolve() == job.rrd.resolve():
-        raise OutputError("-o and --rrd name the same file", source=str(job.out))
+    check_outputs([OutputPath(job.out, "-o", (".mcap", ".csv")),
+                   OutputPath(job.rrd, "--rrd", (".rrd",), "the Rerun recording")], [job.log])
+
+
+def _check_size(job: FilterJob, probe: object, progress: Progress) -> None:
+    from .preflight import check_job_size
+
+    outputs = [p for p in (job.out, job.rrd) if p is not None]
+    try:
+        size = job.log.stat().st_size if job.log.is_file() else 0
+    except OSError:
+        size = 0
+    check_job_size(probe, rate_hz=job.window.rate_hz, start_s=job.window.start_s,  # type: ignore[arg-type]
+                   end_s=job.window.end_s, signals=len(job.setpoints), generators=len(job.filters),
+                   outputs=outputs, input_bytes=size, limits=job.limits, source=str(job.log))
 
 
 def run_filter_job(job: FilterJob, *, command_line: Sequence[str] = (),
@@ -88,12 +97,25 @@ def run_filter_job(job: FilterJob, *, command_line: Sequence[str] = (),
     FilterReport
         The result and the files written.
     """
+    from .._hooks import at_stage
+    from ..io.probe import probe_log, probe_signals
+    from ..io.readers import read_signals
+
     progress = progress or NullProgress()
     say = progress.stage
-    _check_outputs(job)
+    _check_outputs(job)  # the preflight: every output path, then the job's size, before the log is read
+    probe = probe_log(job.log, job.read)
+    if probe is not None:
+        _check_size(job, probe, progress)
+    at_stage("read")
     say(f"reading {job.log}")
-    sampled = sample_log(job.log, job.setpoints, job.measured, read=job.read, window=job.window, min_ticks=1)
+    signals = read_signals(job.log, [*job.setpoints, *job.measured], job.read)
+    if probe is None:  # ULog, bags, an MCAP without summary: estimated from what was read, before the work
+        _check_size(job, probe_signals(signals, len(job.setpoints)), progress)
+    sampled = sample_log(job.log, job.setpoints, job.measured, read=job.read, window=job.window, min_ticks=1,
+                         signals=signals)
     log = sampled.log
+    at_stage("work")
     say("filtering")
     try:
         result = run_filters(sampled, job.filters)
@@ -102,49 +124,51 @@ def run_filter_job(job: FilterJob, *, command_line: Sequence[str] = (),
     for note in log.notes:
         progress.info(note)
     progress.info(f"rate: {result.rate.rate_hz:g} Hz ({result.rate.reason}); {len(result.grid)} ticks")
-    written: list[Path] = []
-    if job.out is not None:
-        say(f"writing {job.out}")
-        _write_out(job, log, result, command_line)
-        written.append(job.out)
-        progress.info(f"wrote {job.out}")
-    if job.rrd is not None:
-        say(f"writing {job.rrd}")
-        from ..io.atomic import atomic_output
-        from ..io.rerun_writer import write_rrd
+    from ..io.atomic import output_set
 
-        with atomic_output(job.rrd) as tmp:
-            write_rrd(tmp, result, recording_name=job.log.name)
-        written.append(job.rrd)
-        progress.info(f"wrote {job.rrd}")
+    written: list[Path] = []
+    with output_set() as outputs:  # every output complete, then renamed together (or none)
+        if job.out is not None:
+            say(f"writing {job.out}")
+            with outputs.file(job.out) as tmp:
+                _write_out(job, log, result, command_line, tmp)
+                at_stage("write")
+            written.append(job.out)
+        if job.rrd is not None:
+            say(f"writing {job.rrd}")
+            from ..io.rerun_writer import write_rrd
+
+            with outputs.file(job.rrd) as tmp:
+                write_rrd(tmp, result, recording_name=job.log.name)
+                at_stage("write")
+            written.append(job.rrd)
+    for p in written:
+        progress.info(f"wrote {p}")
     return FilterReport(result, log, written)
 
 
 def _write_out(job: FilterJob, log: LogSignals, result: PipelineResult,
-               command_line: Sequence[str]) -> None:
-    from ..io.atomic import atomic_output
-
+               command_line: Sequence[str], tmp: Path) -> None:
     assert job.out is not None
-    with atomic_output(job.out) as tmp:
-        if job.out.suffix.lower() == ".csv":
-            from ..io.csv_writer import write_csv
+    if job.out.suffix.lower() == ".csv":
+        from ..io.csv_writer import write_csv
 
-            write_csv(tmp, result)
-        else:
-            from ..io.mcap_writer import write_augmented_mcap
+        write_csv(tmp, result)
+    else:
+        from ..io.mcap_writer import write_augmented_mcap
 
-            source, records = [], []
-            if log.format in (LogFormat.ULOG, LogFormat.ULOG_CSV):  # the ULog's topics go in as JSON channels
-                from ..io.ulog_mcap import ulog_source
+        source, records = [], []
+        if log.format in (LogFormat.ULOG, LogFormat.ULOG_CSV):  # the ULog's topics go in as JSON channels
+            from ..io.ulog_mcap import ulog_source
 
-                source, records = ulog_source(job.log, recover=job.read.recover)
-            elif log.format is LogFormat.ROSBAG:  # the bag's messages go in unchanged (ros1 or cdr)
-                from ..io.rosbag_reader import bag_source
+            source, records = ulog_source(job.log, recover=job.read.recover)
+        elif log.format is LogFormat.ROSBAG:  # the bag's messages go in unchanged (ros1 or cdr)
+            from ..io.rosbag_reader import bag_source
 
-                source, records = bag_source(job.log, recover=job.read.recover)
-            write_augmented_mcap(
-                tmp, result, input_path=job.log if log.format is LogFormat.MCAP else None,
-                command_line=list(command_line), version=__version__,
-                extra_metadata={"input": str(job.log), "input_format": log.format.value,
-                                "time_source": job.read.time_source.value},
-                extra_records=records, source_channels=source, recover=job.read.recover)
+            source, records = bag_source(job.log, recover=job.read.recover)
+        write_augmented_mcap(
+            tmp, result, input_path=job.log if log.format is LogFormat.MCAP else None,
+            command_line=list(command_line), version=__version__,
+            extra_metadata={"input": str(job.log), "input_format": log.format.value,
+                            "time_source": job.read.time_source.value},
+            extra_records=records, source_channels=source, recover=job.read.recover)

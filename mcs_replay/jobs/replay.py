@@ -21,6 +21,7 @@ from ..metrics import DEFAULT_DETECTION, StepDetection, score_batch
 from ..signals import SignalSpec
 from ..sim import CompareMode, Noise, Run, SimBatch
 from ..ticks import window_columns
+from .preflight import DEFAULT_LIMITS, JobLimits
 from .progress import NullProgress, Progress
 from .sampling import Sampling, sample_log
 
@@ -65,6 +66,8 @@ class ReplayJob(Sampling):
     """``--table``: the metrics table (CSV)."""
     step_detection: StepDetection = DEFAULT_DETECTION
     """What counts as a step of a setpoint for the step metrics (``--steps``)."""
+    limits: JobLimits = DEFAULT_LIMITS
+    """``--force`` and ``--memory-budget``: how big the job may be (:mod:`~.preflight`)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -118,10 +121,22 @@ def run_replay_job(job: ReplayJob, *, command_line: Sequence[str] = (),
     params = apply_kinematics(plant, load_plant_params(plant, job.plant_params), job.kinematics)
     resolve_frame(job.frame, axes, "", (), plant.name)  # a --frame the plant has none for fails early
     runs = build_runs(plant, job.runs)
-    _check_outputs(job)
+    from .._hooks import at_stage
+    from ..io.probe import probe_log, probe_signals
+    from ..io.readers import read_signals
+
+    _check_outputs(job)  # the preflight: every output path, then the job's size, before the log is read
+    probe = probe_log(job.log, job.read)
+    rate_hz = job.window.rate_hz if job.window.rate_hz is not None else plant.rate_hz
+    if probe is not None:
+        _check_size(job, probe, rate_hz, len(axes), len(runs))
+    at_stage("read")
     progress.stage(f"reading {job.log}")
+    signals = read_signals(job.log, [*job.setpoints, *job.measured], job.read)
+    if probe is None:  # ULog, bags, an MCAP without summary: estimated from what was read, before the work
+        _check_size(job, probe_signals(signals, len(job.setpoints)), rate_hz, len(axes), len(runs))
     sampled = sample_log(job.log, job.setpoints, job.measured, read=job.read, window=job.window, plant=plant,
-                         setpoint_mode=setpoint_mode, note=progress.info)
+                         setpoint_mode=setpoint_mode, note=progress.info, signals=signals)
     log, grid, named = sampled.log, sampled.grid, sampled.pairs
     frame, frame_reason = resolve_frame(job.frame, axes, log.format.value,
                                         [s.selector for s in (*job.setpoints, *job.measured)], plant.name)
@@ -131,6 +146,7 @@ def run_replay_job(job: ReplayJob, *, command_line: Sequence[str] = (),
     progress.info(f"{plant.name}: {len(runs)} runs, {len(grid)} ticks at {rate:g} Hz, mode {job.mode.value}")
     if frame is not None:
         progress.info(f"frame: {describe_frame(frame)} ({frame_reason})")
+    at_stage("work")
     progress.stage("simulating")
     try:
         batch = plant.simulate(setpoints, grid.h0, runs, mode=job.mode, setpoint_mode=setpoint_mode,
@@ -145,21 +161,26 @@ def run_replay_job(job: ReplayJob, *, command_line: Sequence[str] = (),
     rows = score_batch(batch, plant, setpoints, measured, t_s, detection=job.step_detection)
     model = model_fields(batch, setpoint_mode, frame)
     rows = [{**r, **model} for r in rows]
+    from ..io.atomic import output_set
+
     written: list[Path] = []
-    if job.table is not None:
-        _write_table(job.table, rows, grid)
-        written.append(job.table)
-        progress.info(f"wrote {job.table}")
-    if job.rrd is not None:
-        progress.stage(f"writing {job.rrd}")
-        _write_rrd(job.rrd, plant, batch, named, frame, job.log.name)
-        written.append(job.rrd)
-        progress.info(f"wrote {job.rrd}")
-    if job.out is not None:
-        progress.stage(f"writing {job.out}")
-        _write_mcap(job, sampled, plant, runs, batch, rows, command_line, model, frame_reason)
-        written.append(job.out)
-        progress.info(f"wrote {job.out}")
+    with output_set():  # every output complete, then renamed together (or none)
+        if job.table is not None:
+            _write_table(job.table, rows, grid)
+            at_stage("write")
+            written.append(job.table)
+        if job.rrd is not None:
+            progress.stage(f"writing {job.rrd}")
+            _write_rrd(job.rrd, plant, batch, named, frame, job.log.name)
+            at_stage("write")
+            written.append(job.rrd)
+        if job.out is not None:
+            progress.stage(f"writing {job.out}")
+            _write_mcap(job, sampled, plant, runs, batch, rows, command_line, model, frame_reason)
+            at_stage("write")
+            written.append(job.out)
+    for p in written:
+        progress.info(f"wrote {p}")
     return ReplayReport(batch, setpoints, measured, rows, written, frame, frame_reason)
 
 
@@ -229,20 +250,23 @@ def _write_mcap(job: ReplayJob, sampled: Any, plant: Any, runs: Sequence[Run], b
 
 
 def _check_outputs(job: ReplayJob) -> None:
-    from ..exceptions import OutputError
-    from ..io.atomic import check_not_input
+    from ..io.atomic import OutputPath, check_outputs
 
-    for out in (job.out, job.rrd, job.table):
-        if out is not None:
-            check_not_input(out, [job.log])
-    if job.table is not None and job.table.suffix.lower() != ".csv":
-        raise OutputError("the metrics table must end in .csv", source=str(job.table))
-    if job.rrd is not None and job.rrd.suffix.lower() != ".rrd":
-        raise OutputError("the Rerun recording must end in .rrd", source=str(job.rrd))
-    if job.out is not None and job.out.suffix.lower() != ".mcap":
-        raise OutputError("the augmented log must end in .mcap", source=str(job.out))
+    check_outputs([OutputPath(job.table, "--table", (".csv",), "the metrics table"),
+                   OutputPath(job.rrd, "--rrd", (".rrd",), "the Rerun recording"),
+                   OutputPath(job.out, "-o", (".mcap",), "the augmented log")], [job.log])
 
 
+def _check_size(job: ReplayJob, probe: Any, rate_hz: float, axes: int, runs: int) -> None:
+    from .preflight import check_job_size
+
+    try:
+        size = job.log.stat().st_size if job.log.is_file() else 0
+    except OSError:
+        size = 0
+    check_job_size(probe, rate_hz=rate_hz, start_s=job.window.start_s, end_s=job.window.end_s, signals=axes,
+                   generators=runs, runs=runs, outputs=[p for p in (job.table, job.rrd, job.out) if p],
+                   input_bytes=size, limits=job.limits, source=str(job.log))
 
 
 def _write_table(path: Path, rows: list[dict[str, Any]], grid: Any = None) -> None:
