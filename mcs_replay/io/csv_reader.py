@@ -40,6 +40,9 @@ class _Dialect:
 
     sep: str = ","
     decimal: str = "."
+    skip: int = 0
+    """Comment lines (``#``) before the header, skipped: mcs-replay's own outputs of a recovered log
+    (:mod:`mcs_replay.io.recovery`)."""
 
 
 _DELIMITERS = (",", "\t", ";")
@@ -54,7 +57,11 @@ def _sniff(path: Path) -> tuple[_Dialect, list[str], list[str] | None]:
     except OSError as e:
         raise InputError(f"cannot read: {e.strerror}", source=str(path)) from None
     text = head.decode("utf-8-sig", errors="replace")
-    lines = [ln for ln in text.splitlines() if ln.strip()]
+    all_lines = text.splitlines()
+    skip = 0
+    while skip < len(all_lines) and all_lines[skip].startswith("#"):
+        skip += 1
+    lines = [ln for ln in all_lines[skip:] if ln.strip()]
     if len(head) == 1 << 16 and len(lines) > 2:
         lines = lines[:-1]  # the last line may be cut
     if not lines:
@@ -77,6 +84,8 @@ def _sniff(path: Path) -> tuple[_Dialect, list[str], list[str] | None]:
     row = split(lines[1], dialect.sep) if len(lines) > 1 else None
     if dialect.sep == ";" and row and any(_DECIMAL_COMMA_RE.match(c) for c in row):
         dialect = _Dialect(";", ",")
+    if skip:
+        dialect = _Dialect(dialect.sep, dialect.decimal, skip)
     return dialect, header, row
 
 
@@ -84,7 +93,7 @@ def _header(path: Path) -> tuple[list[str], _Dialect]:
     """The column names and the dialect; duplicate names and a first row longer than the header are errors."""
     dialect, raw, row = _sniff(path)
     try:
-        cols = list(pd.read_csv(path, nrows=0, sep=dialect.sep).columns)
+        cols = list(pd.read_csv(path, nrows=0, sep=dialect.sep, skiprows=dialect.skip).columns)
     except pd.errors.EmptyDataError:
         raise InputError("the file is empty (no header row)", source=str(path)) from None
     except (pd.errors.ParserError, UnicodeDecodeError, ValueError) as e:
@@ -117,7 +126,7 @@ def _read_frame(path: Path, dialect: _Dialect) -> pd.DataFrame:
         with warnings.catch_warnings():
             warnings.simplefilter("error", pd.errors.ParserWarning)
             return pd.read_csv(path, sep=dialect.sep, decimal=dialect.decimal, index_col=False,
-                               low_memory=False)
+                               skiprows=dialect.skip, low_memory=False)
     except pd.errors.ParserWarning:  # the first row is longer than the header, its extra fields empty
         _, raw, row = _sniff(path)
         return _trailing_empty_fields(path, dialect, len(row or []) - len(raw))
@@ -142,13 +151,13 @@ def _raise_parser_error(path: Path, dialect: _Dialect, e: Exception) -> None:
 def _trailing_empty_fields(path: Path, dialect: _Dialect, n_extra: int) -> pd.DataFrame:
     """Rows longer than the header by up to ``n_extra`` fields: read with those fields named, and refuse a
     row whose extra fields are not all empty (naming its line)."""
-    cols = [str(c) for c in pd.read_csv(path, nrows=0, sep=dialect.sep).columns]
+    cols = [str(c) for c in pd.read_csv(path, nrows=0, sep=dialect.sep, skiprows=dialect.skip).columns]
     extra = [f"\x00extra{k}" for k in range(max(1, n_extra))]
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", pd.errors.ParserWarning)
             frame = pd.read_csv(path, sep=dialect.sep, decimal=dialect.decimal, index_col=False, header=None,
-                                skiprows=1, names=[*cols, *extra], low_memory=False)
+                                skiprows=1 + dialect.skip, names=[*cols, *extra], low_memory=False)
     except pd.errors.ParserError as e:
         m = _PARSER_LINE_RE.search(str(e))
         if m and int(m.group(3)) - len(cols) > n_extra:  # a row longer still
@@ -276,7 +285,7 @@ def _raw_column(path: Path, col: str, dialect: _Dialect = _Dialect()) -> pd.Seri
     """A column's cells as written in the file (pandas turns ``nan``, ``NA``, ... into NaN)."""
     try:
         return pd.read_csv(path, usecols=[col], dtype=str, keep_default_na=False, low_memory=False,
-                           sep=dialect.sep, index_col=False)[col]
+                           sep=dialect.sep, index_col=False, skiprows=dialect.skip)[col]
     except (pd.errors.ParserError, ValueError, KeyError, UnicodeDecodeError):  # pragma: no cover
         return pd.Series([], dtype=str)
 
@@ -391,6 +400,12 @@ def read_csv_signals(path: Path, specs: Sequence[SignalSpec],
     needs = {s: _columns_of(path, s, cols) for s in specs}
     if frame is None:
         frame = _read_frame(path, dialect)  # every column: a row with a field too many is an error
+    notes: list[str] = []
+    if options.recover:
+        cut = _cut_last_row(path, len(cols), dialect)
+        if cut is not None and len(frame) > 1:
+            frame = frame.iloc[:-1]
+            notes.append(f"damaged log (--recover): {cut}")
     if len(frame) == 0:
         raise InputError("the log has a header but no rows", source=str(path))
     t_ns = _times_ns(path, frame, tcol, options.time_unit, dialect)
@@ -399,7 +414,6 @@ def read_csv_signals(path: Path, specs: Sequence[SignalSpec],
         raise InputError(hint, source=str(path), where=f"column {tcol!r}")
     columns: dict[str, np.ndarray] = {}
     signals = []
-    notes: list[str] = []
     for s in specs:
         for c in needs[s]:
             if c not in columns:
@@ -436,6 +450,25 @@ def read_csv_signals(path: Path, specs: Sequence[SignalSpec],
         signals.append(Signal(s.name, s_t, values * s.scale, source=f"{path}:{s.selector}"))
     return LogSignals(path=path, format=LogFormat.CSV, start_ns=int(t_ns[0]), end_ns=int(t_ns[-1]),
                       signals=tuple(signals), notes=notes)
+
+
+def _cut_last_row(path: Path, n_fields: int, dialect: _Dialect) -> str | None:
+    """Where a CSV cut inside its last row (no newline at the end, fewer fields than the header) is cut,
+    as a sentence; None for a file that ends whole."""
+    size = path.stat().st_size
+    with path.open("rb") as f:
+        f.seek(max(0, size - (1 << 16)))
+        tail = f.read()
+    if not tail or tail.endswith((b"\n", b"\r")):
+        return None
+    start = size - len(tail) + tail.rfind(b"\n") + 1
+    last = tail[tail.rfind(b"\n") + 1:].decode("utf-8", errors="replace")
+    fields = next(csv.reader([last], delimiter=dialect.sep), [])
+    if len(fields) >= n_fields:
+        return None
+    return (f"the file ends at byte {size} inside the row that starts at byte {start} ({len(fields)} of "
+            f"{n_fields} fields, no newline: truncated); read every row before it, {size - start} byte(s) "
+            "lost")
 
 
 def csv_info(path: Path, options: ReadOptions = DEFAULT_READ) -> dict:

@@ -9,6 +9,7 @@ the input stamped it: Unix time for most MCAPs and ULogs), and, last, ``t_s``
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -62,7 +63,7 @@ def csv_columns(result: PipelineResult) -> list[str]:
     return [*cols, "t_s", "log_time_ns"]
 
 
-def write_csv(out_path: Path, result: PipelineResult) -> None:
+def write_csv(out_path: Path, result: PipelineResult, *, comments: Sequence[str] = ()) -> None:
     """Write one row per tick: ``t``, each setpoint, its measured state, each filter's q, qd, qdd, ``t_s``
     and ``log_time_ns``.
 
@@ -79,11 +80,14 @@ def write_csv(out_path: Path, result: PipelineResult) -> None:
         The file to write.
     result : PipelineResult
         The pipeline's output.
+    comments : sequence of str
+        Lines written before the header, each starting with ``#`` (the recovery record of a log read
+        with ``--recover``: :func:`mcs_replay.io.recovery.comment_lines`).
 
     Raises
     ------
     OutputError
-        If a signal is named as a time column.
+        If a signal is named as a time column, or a comment line does not start with ``#``.
     """
     t_ns = np.asarray(result.grid.t_ns, dtype=np.int64)
     for s in result.signals:
@@ -100,4 +104,17 @@ def write_csv(out_path: Path, result: PipelineResult) -> None:
                 data[f"{s.name}/{run.label}/{key}"] = arr
     data["t_s"] = ns_to_seconds_text(t_ns - np.int64(result.grid.origin_ns))
     data["log_time_ns"] = t_ns
-    pd.DataFrame(data).to_csv(out_path, index=False, na_rep="")
+    _write_frame(out_path, pd.DataFrame(data), comments)
+
+
+def _write_frame(out_path: Path, frame: pd.DataFrame, comments: Sequence[str]) -> None:
+    """``frame`` as CSV, after the comment lines."""
+    for line in comments:
+        if not line.startswith("#") or "\n" in line:
+            raise OutputError(f"not a comment line: {line!r}", source=str(out_path))
+    if not comments:
+        frame.to_csv(out_path, index=False, na_rep="")
+        return
+    with Path(out_path).open("w", newline="") as f:
+        f.write("".join(line + "\n" for line in comments))
+        frame.to_csv(f, index=False, na_rep="")

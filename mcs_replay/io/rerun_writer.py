@@ -470,7 +470,8 @@ def _send_body(rec: rr.RecordingStream, b: Body3D, out_path: Path) -> None:
 def write_recording(out_path: Path, series: Sequence[Series], groups: Sequence[PanelGroup], *,
                     app_id: str = "mcs-replay", recording_name: str | None = None,
                     bodies: Sequence[Body3D] = (), texts: Mapping[str, str] | None = None,
-                    timeline: str = TIMELINE) -> None:
+                    timeline: str = TIMELINE,
+                    properties: Mapping[str, Mapping[str, str]] | None = None) -> None:
     """Write series and a blueprint made of panel groups to an .rrd file.
 
     Parameters
@@ -491,6 +492,10 @@ def write_recording(out_path: Path, series: Sequence[Series], groups: Sequence[P
         Entity path -> a text (shown by a ``"text"`` panel), logged once, statically.
     timeline : str
         The timeline the viewer starts on.
+    properties : mapping, optional
+        Recording properties: name -> (key -> text), each sent with ``send_property`` (shown in the
+        viewer's recording panel), e.g. the recovery record ``mcs_replay.recovery``
+        (:mod:`mcs_replay.io.recovery`).
 
     Raises
     ------
@@ -509,6 +514,8 @@ def write_recording(out_path: Path, series: Sequence[Series], groups: Sequence[P
             raise OutputError(f"cannot write the Rerun recording: {e}", source=str(out_path)) from None
         if recording_name:
             rec.send_recording_name(recording_name)
+        for name, values in (properties or {}).items():
+            rec.send_property(name, rr.AnyValues(**{k: str(v) for k, v in values.items()}))
         for path, text in (texts or {}).items():
             rec.log(path, rr.TextDocument(text), static=True)
         for s in series:
@@ -526,7 +533,8 @@ def write_recording(out_path: Path, series: Sequence[Series], groups: Sequence[P
 
 
 def write_rrd(out_path: Path, result: PipelineResult, *, app_id: str = "mcs-replay",
-              recording_name: str | None = None) -> None:
+              recording_name: str | None = None,
+              properties: Mapping[str, Mapping[str, str]] | None = None) -> None:
     """Write every signal's raw setpoint, measured state and generator outputs to an .rrd file.
 
     The recording opens on one column of three panels per signal (position:
@@ -549,6 +557,8 @@ def write_rrd(out_path: Path, result: PipelineResult, *, app_id: str = "mcs-repl
         The Rerun application id.
     recording_name : str, optional
         The name the viewer shows for the recording.
+    properties : mapping, optional
+        Recording properties (:func:`write_recording`).
 
     Raises
     ------
@@ -563,4 +573,5 @@ def write_rrd(out_path: Path, result: PipelineResult, *, app_id: str = "mcs-repl
         s, g = signal_panels(sig, result.grid.t_ns)
         series.extend(s)
         groups.append(g)
-    write_recording(out_path, series, groups, app_id=app_id, recording_name=recording_name)
+    write_recording(out_path, series, groups, app_id=app_id, recording_name=recording_name,
+                    properties=properties)

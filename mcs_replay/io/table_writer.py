@@ -25,7 +25,7 @@ def row_columns(rows: Sequence[Mapping[str, Any]]) -> list[str]:
 
 
 def write_table(path: Path, rows: Sequence[Mapping[str, Any]], *,
-                columns: Sequence[str] | None = None) -> None:
+                columns: Sequence[str] | None = None, comments: Sequence[str] = ()) -> None:
     """Write rows as a table: CSV (NaN and missing cells empty) or, for a ``.parquet`` path, Parquet.
 
     Parameters
@@ -36,6 +36,9 @@ def write_table(path: Path, rows: Sequence[Mapping[str, Any]], *,
         One per row: column name -> a number, text or bool.
     columns : sequence of str, optional
         The columns, in order (each a key of some row); default :func:`row_columns`.
+    comments : sequence of str
+        CSV: lines before the header, each starting with ``#`` (the recovery record of a log read with
+        ``--recover``); Parquet: the same lines in the file's key-value metadata ``mcs_replay.comments``.
 
     Raises
     ------
@@ -51,6 +54,10 @@ def write_table(path: Path, rows: Sequence[Mapping[str, Any]], *,
         frame = frame[list(columns)]
     with atomic_output(path) as tmp:
         if Path(path).suffix.lower() == ".parquet":
+            if comments:
+                frame.attrs["mcs_replay.comments"] = list(comments)
             frame.to_parquet(tmp, index=False)
         else:
-            frame.to_csv(tmp, index=False, na_rep="")
+            from .csv_writer import _write_frame
+
+            _write_frame(tmp, frame, comments)

@@ -136,10 +136,13 @@ def run_filter_job(job: FilterJob, *, command_line: Sequence[str] = (),
             written.append(job.out)
         if job.rrd is not None:
             say(f"writing {job.rrd}")
+            from ..io.recovery import RECORD_NAME, recovery_record
             from ..io.rerun_writer import write_rrd
 
+            record = recovery_record(log)
             with outputs.file(job.rrd) as tmp:
-                write_rrd(tmp, result, recording_name=job.log.name)
+                write_rrd(tmp, result, recording_name=job.log.name,
+                          properties={RECORD_NAME: record} if record else None)
                 at_stage("write")
             written.append(job.rrd)
     for p in written:
@@ -149,11 +152,14 @@ def run_filter_job(job: FilterJob, *, command_line: Sequence[str] = (),
 
 def _write_out(job: FilterJob, log: LogSignals, result: PipelineResult,
                command_line: Sequence[str], tmp: Path) -> None:
+    from ..io.recovery import RECORD_NAME, comment_lines, recovery_record
+
     assert job.out is not None
+    record = recovery_record(log)  # what --recover lost, in every output (an MCAP input's: the writer's own)
     if job.out.suffix.lower() == ".csv":
         from ..io.csv_writer import write_csv
 
-        write_csv(tmp, result)
+        write_csv(tmp, result, comments=comment_lines(record))
     else:
         from ..io.mcap_writer import write_augmented_mcap
 
@@ -166,6 +172,8 @@ def _write_out(job: FilterJob, log: LogSignals, result: PipelineResult,
             from ..io.rosbag_reader import bag_source
 
             source, records = bag_source(job.log, recover=job.read.recover)
+        if record is not None and log.format is not LogFormat.MCAP:
+            records = [*records, (RECORD_NAME, record)]
         write_augmented_mcap(
             tmp, result, input_path=job.log if log.format is LogFormat.MCAP else None,
             command_line=list(command_line), version=__version__,

@@ -162,16 +162,19 @@ def run_replay_job(job: ReplayJob, *, command_line: Sequence[str] = (),
     model = model_fields(batch, setpoint_mode, frame)
     rows = [{**r, **model} for r in rows]
     from ..io.atomic import output_set
+    from ..io.recovery import RECORD_NAME, comment_lines, recovery_record
 
+    record = recovery_record(log)  # what --recover lost, in every output
     written: list[Path] = []
     with output_set():  # every output complete, then renamed together (or none)
         if job.table is not None:
-            _write_table(job.table, rows, grid)
+            _write_table(job.table, rows, grid, comments=comment_lines(record))
             at_stage("write")
             written.append(job.table)
         if job.rrd is not None:
             progress.stage(f"writing {job.rrd}")
-            _write_rrd(job.rrd, plant, batch, named, frame, job.log.name)
+            _write_rrd(job.rrd, plant, batch, named, frame, job.log.name,
+                       properties={RECORD_NAME: record} if record else None)
             at_stage("write")
             written.append(job.rrd)
         if job.out is not None:
@@ -239,6 +242,11 @@ def _write_mcap(job: ReplayJob, sampled: Any, plant: Any, runs: Sequence[Run], b
         from ..io.rosbag_reader import bag_source
 
         source, records = bag_source(job.log, recover=job.read.recover)
+    from ..io.recovery import RECORD_NAME, recovery_record
+
+    record = recovery_record(log)
+    if record is not None and log.format is not LogFormat.MCAP:  # an MCAP input's: the writer's own
+        records = [*records, (RECORD_NAME, record)]
     with atomic_output(job.out) as tmp:
         write_augmented_mcap(
             tmp, channels, input_path=job.log if log.format is LogFormat.MCAP else None,
@@ -269,7 +277,8 @@ def _check_size(job: ReplayJob, probe: Any, rate_hz: float, axes: int, runs: int
                    input_bytes=size, limits=job.limits, source=str(job.log))
 
 
-def _write_table(path: Path, rows: list[dict[str, Any]], grid: Any = None) -> None:
+def _write_table(path: Path, rows: list[dict[str, Any]], grid: Any = None, *,
+                 comments: Sequence[str] = ()) -> None:
     import json
 
     from ..io.table_writer import write_table
@@ -278,14 +287,15 @@ def _write_table(path: Path, rows: list[dict[str, Any]], grid: Any = None) -> No
     write_table(path, [{**r, "gains": json.dumps(r["gains"], sort_keys=True),
                         "steps": json.dumps(r.get("steps", []), default=float).replace("NaN", "null"),
                         "undefined": json.dumps(r.get("undefined", {}), sort_keys=True), **window}
-                       for r in rows])
+                       for r in rows], comments=comments)
 
 
 _RUN_COLORS = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189),
                (140, 86, 75), (227, 119, 194), (188, 189, 34), (23, 190, 207)]
 
 
-def _write_rrd(path: Path, plant: Any, batch: SimBatch, named: dict, frame: Frame | None, name: str) -> None:
+def _write_rrd(path: Path, plant: Any, batch: SimBatch, named: dict, frame: Frame | None, name: str,
+               properties: dict[str, Any] | None = None) -> None:
     """The plots in the log's frame (beside the recorded signals); the 3-D view in the model's (z up)."""
     from ..io.atomic import atomic_output
     from ..io.rerun_writer import Body3D, Panel, PanelGroup, Series, write_recording
@@ -337,7 +347,8 @@ def _write_rrd(path: Path, plant: Any, batch: SimBatch, named: dict, frame: Fram
         groups.insert(len(groups) if rate_mode else 0, view)
     with atomic_output(path) as tmp:
         write_recording(tmp, series, groups, bodies=bodies,
-                        recording_name=f"replay {name} ({batch.mode.value} mode{in_frame})")
+                        recording_name=f"replay {name} ({batch.mode.value} mode{in_frame})",
+                        properties=properties)
 
 
 def _quaternion_xyzw(roll: np.ndarray, pitch: np.ndarray, yaw: np.ndarray) -> np.ndarray:
