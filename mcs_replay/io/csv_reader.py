@@ -464,10 +464,10 @@ def _cut_last_row(path: Path, n_fields: int, dialect: _Dialect) -> str | None:
     start = size - len(tail) + tail.rfind(b"\n") + 1
     last = tail[tail.rfind(b"\n") + 1:].decode("utf-8", errors="replace")
     fields = next(csv.reader([last], delimiter=dialect.sep), [])
-    if len(fields) >= n_fields:
+    if len(fields) >= n_fields and fields[-1].strip():
         return None
     return (f"the file ends at byte {size} inside the row that starts at byte {start} ({len(fields)} of "
-            f"{n_fields} fields, no newline: truncated); read every row before it, {size - start} byte(s) "
+            f"{n_fields} fields, the last empty or missing, no newline: truncated); read every row before it, {size - start} byte(s) "
             "lost")
 
 

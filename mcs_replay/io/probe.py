@@ -89,7 +89,7 @@ def _probe_csv(path: Path, read: ReadOptions) -> LogProbe | None:
         head = f.read(_CHUNK)
         f.seek(max(0, size - _CHUNK))
         tail = f.read(_CHUNK)
-    lines = [ln for ln in head.decode("utf-8-sig").splitlines() if ln.strip()]
+    lines = [ln for ln in head.decode("utf-8-sig").splitlines() if ln.strip() and not ln.startswith("#")]
     if len(head) == _CHUNK:
         lines = lines[:-1]
     if len(lines) < 3:
