@@ -109,7 +109,8 @@ def test_check_outputs_known_answers(tmp_path):
     a = tmp_path / "a.csv"
     check_outputs([OutputPath(a, "-o", (".csv",)), OutputPath(tmp_path / "b.rrd", "--rrd", (".rrd",))])
     with pytest.raises(OutputError, match="-o and --table name the same file"):
-        check_outputs([OutputPath(a, "-o", (".csv",)), OutputPath(tmp_path / "." / "a.csv", "--table", (".csv",))])
+        check_outputs([OutputPath(a, "-o", (".csv",)),
+                       OutputPath(tmp_path / "." / "a.csv", "--table", (".csv",))])
     with pytest.raises(OutputError, match="refusing to overwrite an input"):
         check_outputs([OutputPath(a, "-o", (".csv",))], [a])
     with pytest.raises(OutputError, match=r"must end in \.csv"):
@@ -156,8 +157,8 @@ def test_issue_rate_1e6_on_a_small_csv_refused_before_reading(capsys, in_tmp, no
     """The issue: `--rate 1e6` on a 2 MB CSV ran 6 minutes, peaked at 5.3 GB, wrote 1.9 GB silently."""
     code, _, err = cli_in_process(capsys, "filter", str(HELI), "-s", "setpoint", "-f", "mcs", "-o", "ok.csv",
                                   "--rate", "1e6")
-    line = assert_one_line_error(code, err, "--rate 1e+06 Hz", "times the log's data rate", "12,245,001 ticks",
-                                 "of memory", "of output", "--force")
+    line = assert_one_line_error(code, err, "--rate 1e+06 Hz", "times the log's data rate",
+                                 "12,245,001 ticks", "of memory", "of output", "--force")
     assert "GiB" in line
     assert no_reading == []
     assert list(in_tmp.iterdir()) == []
@@ -183,8 +184,8 @@ def test_ulog_size_is_checked_after_reading_before_the_work(capsys, in_tmp, monk
     import mcs_replay.jobs.filter as filter_job
 
     monkeypatch.setattr(filter_job, "run_filters", lambda *a, **k: pytest.fail("the generators ran"))
-    code, _, err = cli_in_process(capsys, "filter", str(HOPS), "-s", "vehicle_rates_setpoint.roll", "-f", "mcs",
-                                  "-o", "ok.csv", "--rate", "1e6")
+    code, _, err = cli_in_process(capsys, "filter", str(HOPS), "-s", "vehicle_rates_setpoint.roll",
+                                  "-f", "mcs",                                   "-o", "ok.csv", "--rate", "1e6")
     assert_one_line_error(code, err, "times the log's data rate", "the signals read", "--force")
     assert list(in_tmp.iterdir()) == []
 
@@ -395,7 +396,8 @@ def _rrd_properties(path: Path) -> dict[str, str]:
     for chunk in RrdReader(path).stream():
         if chunk.entity_path == "/__properties/mcs_replay.recovery":
             rb = chunk.to_record_batch()
-            out.update({n: rb.column(n).to_pylist()[-1][0] for n in rb.schema.names if not n.startswith("rerun.")})
+            out.update({n: rb.column(n).to_pylist()[-1][0] for n in rb.schema.names
+                        if not n.startswith("rerun.")})
     return out
 
 
@@ -403,8 +405,8 @@ def test_issue_mcap_from_a_recovered_ulog_carries_the_record(capsys, tmp_path):
     """The issue: the MCAP written from a ULog read with --recover carries no mcs_replay.recovery record."""
     cut = _cut_ulog(tmp_path)
     size = cut.stat().st_size
-    code, _, err = cli_in_process(capsys, "filter", str(cut), "-s", "vehicle_rates_setpoint.roll", "-f", "mcs",
-                                  "-o", str(tmp_path / "out.mcap"), "--rrd", str(tmp_path / "out.rrd"),
+    code, _, err = cli_in_process(capsys, "filter", str(cut), "-s", "vehicle_rates_setpoint.roll",
+                                  "-f", "mcs",                                   "-o", str(tmp_path / "out.mcap"), "--rrd", str(tmp_path / "out.rrd"),
                                   "--recover")
     assert code == 0, err
     rec = _metadata(tmp_path / "out.mcap")["mcs_replay.recovery"]
@@ -414,8 +416,8 @@ def test_issue_mcap_from_a_recovered_ulog_carries_the_record(capsys, tmp_path):
     props = _rrd_properties(tmp_path / "out.rrd")
     assert props.get("recovered") == "true" and props.get("recovery_format") == "ulog", props
     # read whole: no record
-    code, _, err = cli_in_process(capsys, "filter", str(HOPS), "-s", "vehicle_rates_setpoint.roll", "-f", "mcs",
-                                  "-o", str(tmp_path / "whole.mcap"), "--recover")
+    code, _, err = cli_in_process(capsys, "filter", str(HOPS), "-s", "vehicle_rates_setpoint.roll",
+                                  "-f", "mcs",                                   "-o", str(tmp_path / "whole.mcap"), "--recover")
     assert code == 0, err
     assert "mcs_replay.recovery" not in _metadata(tmp_path / "whole.mcap")
 
