@@ -185,7 +185,7 @@ def test_ulog_size_is_checked_after_reading_before_the_work(capsys, in_tmp, monk
 
     monkeypatch.setattr(filter_job, "run_filters", lambda *a, **k: pytest.fail("the generators ran"))
     code, _, err = cli_in_process(capsys, "filter", str(HOPS), "-s", "vehicle_rates_setpoint.roll",
-                                  "-f", "mcs",                                   "-o", "ok.csv", "--rate", "1e6")
+                                  "-f", "mcs", "-o", "ok.csv", "--rate", "1e6")
     assert_one_line_error(code, err, "times the log's data rate", "the signals read", "--force")
     assert list(in_tmp.iterdir()) == []
 
@@ -406,8 +406,8 @@ def test_issue_mcap_from_a_recovered_ulog_carries_the_record(capsys, tmp_path):
     cut = _cut_ulog(tmp_path)
     size = cut.stat().st_size
     code, _, err = cli_in_process(capsys, "filter", str(cut), "-s", "vehicle_rates_setpoint.roll",
-                                  "-f", "mcs",                                   "-o", str(tmp_path / "out.mcap"), "--rrd", str(tmp_path / "out.rrd"),
-                                  "--recover")
+                                  "-f", "mcs", "-o", str(tmp_path / "out.mcap"), "--rrd",
+                                  str(tmp_path / "out.rrd"), "--recover")
     assert code == 0, err
     rec = _metadata(tmp_path / "out.mcap")["mcs_replay.recovery"]
     assert rec["recovered"] == "true" and rec["recovery_format"] == "ulog"
@@ -417,7 +417,7 @@ def test_issue_mcap_from_a_recovered_ulog_carries_the_record(capsys, tmp_path):
     assert props.get("recovered") == "true" and props.get("recovery_format") == "ulog", props
     # read whole: no record
     code, _, err = cli_in_process(capsys, "filter", str(HOPS), "-s", "vehicle_rates_setpoint.roll",
-                                  "-f", "mcs",                                   "-o", str(tmp_path / "whole.mcap"), "--recover")
+                                  "-f", "mcs", "-o", str(tmp_path / "whole.mcap"), "--recover")
     assert code == 0, err
     assert "mcs_replay.recovery" not in _metadata(tmp_path / "whole.mcap")
 

@@ -467,8 +467,8 @@ def _cut_last_row(path: Path, n_fields: int, dialect: _Dialect) -> str | None:
     if len(fields) >= n_fields and fields[-1].strip():
         return None
     return (f"the file ends at byte {size} inside the row that starts at byte {start} ({len(fields)} of "
-            f"{n_fields} fields, the last empty or missing, no newline: truncated); read every row before it, "
-            f"{size - start} byte(s) lost")
+            f"{n_fields} fields, the last empty or missing, no newline: truncated); read every row before "
+            f"it, {size - start} byte(s) lost")
 
 
 def csv_info(path: Path, options: ReadOptions = DEFAULT_READ) -> dict:
