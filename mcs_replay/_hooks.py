@@ -41,6 +41,7 @@ class _SignalState:
         self.depth = 0
         self.pending: int | None = None
         self.last: int | None = None
+        self.raising = True
 
     @property
     def held(self) -> bool:
@@ -49,7 +50,10 @@ class _SignalState:
 
 
 SIGNALS = _SignalState()
-"""``last``: the last stop signal received (None: none); ``held``/``pending``: see the module's text."""
+"""``last``: the last stop signal received (None: none); ``held``/``pending``: see the module's text;
+``raising``: whether the handler raises KeyboardInterrupt (True: the command's work runs) or only records
+the signal in ``last`` (False: the CLI's own bookkeeping -- error lines, the final renames, the exit --
+which checks ``last`` when it is done, so that no KeyboardInterrupt lands in the middle of it)."""
 
 _seen: dict[str, int] = {}
 
@@ -68,7 +72,8 @@ def on_stop_signal(signum: int, _frame: Any) -> None:
     if SIGNALS.held:
         SIGNALS.pending = signum
         return
-    raise KeyboardInterrupt
+    if SIGNALS.raising:
+        raise KeyboardInterrupt
 
 
 def catch_stop_signals(handler: Any = on_stop_signal) -> dict[int, Any]:
@@ -106,15 +111,20 @@ def ignore_stop_signals() -> None:
                 return
 
 
-def stop_message(signum: int) -> str:
+def stop_message(signum: int, written: bool = False) -> str:
     """The line a stopped command ends with.
 
     Parameters
     ----------
     signum : int
         The signal.
+    written : bool
+        Whether every output had been written (renamed) when it came.
     """
-    return f"mcs-replay: interrupted by {signal.Signals(signum).name}; unfinished outputs were not written"
+    name = signal.Signals(signum).name
+    if written:
+        return f"mcs-replay: interrupted by {name} after every output was written"
+    return f"mcs-replay: interrupted by {name}; unfinished outputs were not written"
 
 
 def at_stage(name: str) -> None:

@@ -1,20 +1,22 @@
 """Nothing lost, never a partial file: killed, out of disk space, or run ten times at once.
 
 ``mcs-replay filter ... -o OUT`` writes ``.OUT.XXXXXXXX.tmp`` beside ``OUT`` (io/atomic.py) and renames
-it onto ``OUT`` only when it is complete. These tests stop real processes in the middle of writing a
-large output and check what is left on disk.
+it onto ``OUT`` only when every output of the command is complete. These tests stop real processes at
+named stages -- the process signals itself there (``MCS_REPLAY_SIGNAL_AT``, mcs_replay/_hooks.py), so
+that no test races a sleep against the machine's load -- and check the exit status, the last line and
+what is left on disk.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import os
 import resource
 import shutil
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -23,7 +25,9 @@ from mcap.reader import make_reader
 from .conftest import SAMPLES
 from .logs import mcap_writer
 
-N_BIG = 200_000  # messages per channel: writing the augmented copy takes seconds
+STAGES = ("import", "read", "work", "write", "commit", "done")
+"""The stages of mcs_replay._hooks, in the order a command reaches them."""
+STOPS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 
 def _write_json_log(path: Path, n: int, *, pad: int = 200) -> Path:
@@ -39,8 +43,8 @@ def _write_json_log(path: Path, n: int, *, pad: int = 200) -> Path:
 
 
 @pytest.fixture(scope="module")
-def big_input(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return _write_json_log(tmp_path_factory.mktemp("big") / "big_in.mcap", N_BIG)
+def an_input(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return _write_json_log(tmp_path_factory.mktemp("in") / "in.mcap", 5_000)
 
 
 @pytest.fixture
@@ -60,55 +64,39 @@ def _temps(d: Path, name: str) -> list[Path]:
     return sorted(d.glob(f".{name}.*.tmp"))
 
 
-def _filter_cmd(inp: Path, out: str) -> list[str]:
+def _filter_cmd(inp: Path, out: str, *more: str) -> list[str]:
     return [sys.executable, "-m", "mcs_replay", "filter", str(inp), "-s", "/s.v", "-f", "bd", "-f", "fd",
-            "-o", out]
+            "-o", out, *more]
 
 
-def _start_and_wait_for_temp(cmd: list[str], cwd: Path, name: str, **kw) -> subprocess.Popen:
-    proc = subprocess.Popen(cmd, cwd=cwd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, **kw)
-    deadline = time.monotonic() + 240
-    while not _temps(cwd, name):
-        if proc.poll() is not None:
-            err = proc.stderr.read()
-            raise AssertionError(f"finished (exit {proc.returncode}) before writing began: {err}")
-        assert time.monotonic() < deadline, "the temporary output never appeared"
-        time.sleep(0.005)
-    return proc
+def _stop_at(stage: str, sig: int, cmd: list[str], cwd: Path) -> subprocess.CompletedProcess:
+    """Run ``cmd``; it sends itself ``sig`` when it reaches ``stage``."""
+    env = {**os.environ, "MCS_REPLAY_SIGNAL_AT": f"{stage}={signal.Signals(sig).name}"}
+    return subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=300)
 
 
 @pytest.mark.parametrize("sig, with_previous", [
     (signal.SIGINT, True), (signal.SIGTERM, True), (signal.SIGKILL, True), (signal.SIGTERM, False),
 ], ids=["SIGINT", "SIGTERM", "SIGKILL", "SIGTERM-no-previous"])
-def test_killed_while_writing(big_input: Path, tmp_path: Path, previous: bytes, sig: signal.Signals,
+def test_killed_while_writing(an_input: Path, tmp_path: Path, previous: bytes, sig: signal.Signals,
                               with_previous: bool) -> None:
-    in_sha = _sha(big_input)
+    """Signalled with the output written into its temporary file, not yet renamed."""
+    in_sha = _sha(an_input)
     dest = tmp_path / "big.mcap"
-    for _attempt in range(4):
-        if with_previous:
-            dest.write_bytes(previous)
-        elif dest.exists():
-            dest.unlink()
-        proc = _start_and_wait_for_temp(_filter_cmd(big_input, dest.name), tmp_path, dest.name)
-        time.sleep(0.02)  # inside the write (the temporary file appears as writing begins)
-        proc.send_signal(sig)
-        _out, err = proc.communicate(timeout=120)
-        if proc.returncode != 0:
-            break
-        # the write finished before the signal arrived (an idle, fast machine): not the case under
-        # test; try again, catching it earlier
-    else:
-        pytest.fail("the write finished before the signal four times: make the input bigger")
+    if with_previous:
+        dest.write_bytes(previous)
+    proc = _stop_at("write", sig, _filter_cmd(an_input, dest.name), tmp_path)
+    err = proc.stderr
     # the destination: the previous complete file, byte for byte, or nothing
     if with_previous:
         assert dest.read_bytes() == previous
     else:
         assert not dest.exists()
-    assert _sha(big_input) == in_sha  # the input is never touched
+    assert _sha(an_input) == in_sha  # the input is never touched
     left = _temps(tmp_path, dest.name)
     if sig == signal.SIGKILL:
         assert proc.returncode == -signal.SIGKILL
-        assert len(left) <= 1  # the one stale temporary file the README warns about, nothing else
+        assert len(left) == 1  # the one stale temporary file the README warns about, nothing else
         assert sorted(p.name for p in tmp_path.iterdir()) == sorted(["big.mcap", *(p.name for p in left)])
     else:
         assert proc.returncode == 128 + sig, err  # stopped by the signal, not finished first
@@ -116,6 +104,55 @@ def test_killed_while_writing(big_input: Path, tmp_path: Path, previous: bytes, 
         last = err.strip().splitlines()[-1]
         assert last == f"mcs-replay: interrupted by {sig.name}; unfinished outputs were not written"
         assert "Traceback" not in err
+
+
+def _check_stopped(proc: subprocess.CompletedProcess, stage: str, sig: int, d: Path,
+                   previous: bytes) -> None:
+    """128 + n and the one line, whatever the stage; the outputs all there (``done``) or none."""
+    name = signal.Signals(sig).name
+    assert proc.returncode == 128 + sig, proc.stderr
+    assert "Traceback" not in proc.stderr
+    last = proc.stderr.strip().splitlines()[-1]
+    assert not [p for p in d.iterdir() if p.name.endswith((".tmp", ".bak"))]
+    if stage == "done":  # after the renames: the outputs stand, and the line says so
+        assert last == f"mcs-replay: interrupted by {name} after every output was written"
+        assert (d / "out.mcap").read_bytes() != previous and (d / "out.rrd").is_file()
+    else:
+        assert last == f"mcs-replay: interrupted by {name}; unfinished outputs were not written"
+        assert (d / "out.mcap").read_bytes() == previous and not (d / "out.rrd").exists()
+
+
+@pytest.mark.parametrize("sig", STOPS, ids=[s.name for s in STOPS])
+@pytest.mark.parametrize("stage", STAGES)
+def test_stopped_at_every_stage(an_input: Path, tmp_path: Path, previous: bytes, stage: str,
+                                sig: int) -> None:
+    """The same status and line at every moment: during the imports, the reading, the work, the writing,
+    between the two final renames (which are undone) and after them."""
+    (tmp_path / "out.mcap").write_bytes(previous)
+    proc = _stop_at(stage, sig, _filter_cmd(an_input, "out.mcap", "--rrd", "out.rrd"), tmp_path)
+    _check_stopped(proc, stage, sig, tmp_path, previous)
+
+
+@pytest.mark.slow
+def test_stopped_twenty_times_in_a_row(an_input: Path, tmp_path: Path, previous: bytes) -> None:
+    """Twenty stops in a row, through every stage and signal: the same answer each time."""
+    for k in range(20):
+        stage, sig = STAGES[k % len(STAGES)], STOPS[k % len(STOPS)]
+        d = tmp_path / f"run{k}"
+        d.mkdir()
+        (d / "out.mcap").write_bytes(previous)
+        proc = _stop_at(stage, sig, _filter_cmd(an_input, "out.mcap", "--rrd", "out.rrd"), d)
+        _check_stopped(proc, stage, sig, d, previous)
+
+
+def test_replay_stopped_while_writing(tmp_path: Path) -> None:
+    """replay's three outputs: a signal between the writers leaves none of them."""
+    cmd = [sys.executable, "-m", "mcs_replay", "replay", str(SAMPLES / "helicopter_telemetry.csv"), "-s",
+           "setpoint", "-m", "angle", "--plant", "helicopter", "--table", "t.csv", "--rrd", "r.rrd",
+           "-o", "o.mcap"]
+    proc = _stop_at("write", signal.SIGTERM, cmd, tmp_path)
+    assert proc.returncode == 128 + signal.SIGTERM, proc.stderr
+    assert list(tmp_path.iterdir()) == []
 
 
 def _no_big_files(limit: int) -> None:

@@ -22,7 +22,7 @@ from typing import Annotated, Any
 import typer
 
 from .. import __version__
-from .._hooks import SIGNALS, at_stage, catch_stop_signals, ignore_stop_signals, stop_message
+from .._hooks import SIGNALS, at_stage, catch_stop_signals, on_stop_signal, stop_message
 from ..exceptions import McsReplayError
 from ..io.atomic import output_set
 
@@ -51,6 +51,7 @@ class State:
     warned: set[str] = set()  # noqa: RUF012 - the warnings shown in this run (each is shown once)
     signal: int | None = None  # the signal that stopped the command, if one did
     process: bool = False  # main() is the process's (python -m mcs_replay), not a caller's in-process
+    committed: bool = False  # every output of the command renamed
 
 
 def _version(value: bool) -> None:
@@ -82,13 +83,11 @@ def _show_warning(message: Warning | str, category: type[Warning], filename: str
 
 
 def _on_signal(signum: int, frame: Any) -> None:
-    # KeyboardInterrupt, whatever the signal (mcs_replay._hooks.on_stop_signal): every `finally` and every
-    # library's Ctrl-C cleanup runs (io/atomic.py removes the temporary files of the outputs). Typer turns
-    # it into exit 130; main() then says which signal it was and exits with its own status. During the
-    # final renames it waits until they are done and undone.
+    # mcs_replay._hooks.on_stop_signal: while the command's work runs, KeyboardInterrupt whatever the
+    # signal (every `finally` and every library's Ctrl-C cleanup runs; io/atomic.py removes the temporary
+    # files of the outputs; Typer turns it into an exit, which _command turns back). Outside it (error
+    # lines, the final renames, the exit) the signal is only recorded, and _run stops when it is done.
     State.signal = signum
-    from .._hooks import on_stop_signal
-
     on_stop_signal(signum, frame)
 
 
@@ -98,9 +97,8 @@ def _catch_signals() -> dict[int, Any]:
 
 
 def _stopped(signum: int) -> None:
-    if State.process:
-        ignore_stop_signals()  # a second Ctrl-C must not cut the message
-    _err(stop_message(signum))
+    SIGNALS.raising = False  # a second Ctrl-C must not cut the message
+    _err(stop_message(signum, written=State.committed))
     sys.exit(128 + signum)
 
 
@@ -113,17 +111,20 @@ def main(argv: Sequence[str] | None = None, *, process: bool = False) -> None:
         The arguments (default ``sys.argv[1:]``).
     process : bool
         The process's own run (``python -m mcs_replay``, the ``mcs-replay`` script): the stop signals
-        stay caught to the end, and are ignored once the outputs are renamed. False (a caller's
-        in-process run): the caller's handlers are put back at the end.
+        stay caught to the end (:func:`mcs_replay.__main__.entry` ignores them once the exit status is
+        decided). False (a caller's in-process run): the caller's handlers are put back at the end.
     """
+    SIGNALS.raising = False  # until the command's work starts (_command): a signal is recorded, not raised
     from ..exceptions import McsReplayWarning
 
     warnings.showwarning = _show_warning
     warnings.simplefilter("always", McsReplayWarning)
     args = _global_first(list(sys.argv[1:] if argv is None else argv))
     State.argv = args
-    State.signal = None
-    SIGNALS.last = None
+    State.signal = SIGNALS.last if process else None  # a signal during the imports counts
+    if not process:
+        SIGNALS.last = None
+    State.committed = False
     State.process = process
     State.warned = set()
     handlers = _catch_signals()
@@ -131,6 +132,7 @@ def main(argv: Sequence[str] | None = None, *, process: bool = False) -> None:
         _run(args)
     finally:
         if not process:  # main() called in-process (tests): leave the caller's handlers
+            SIGNALS.raising = True
             for sig, old in handlers.items():
                 signal.signal(sig, old if old is not None else signal.SIG_DFL)
 
@@ -144,44 +146,64 @@ def _global_first(args: list[str]) -> list[str]:
 
 
 def _committed() -> None:
-    """Every output renamed: a stop signal now finds the work done (the process ignores it)."""
-    if State.process:
-        ignore_stop_signals()
+    """Every output renamed (called while the stop signals are still held)."""
+    State.committed = True
+
+
+def _command(args: list[str]) -> None:
+    """Run the typer app with the stop signals raising KeyboardInterrupt; return on exit status 0.
+
+    Typer turns a KeyboardInterrupt into an exit: back into KeyboardInterrupt here, so that the output set
+    around discards every output.
+    """
+    if SIGNALS.last is not None:  # stopped before the work began (during the imports)
+        raise KeyboardInterrupt
+    SIGNALS.raising = True
+    try:
+        app(args=args, prog_name="mcs-replay")  # Typer handles usage errors itself (exit 2)
+    except SystemExit as e:
+        SIGNALS.raising = False
+        if SIGNALS.last is not None:
+            raise KeyboardInterrupt from None
+        if e.code not in (0, None):
+            raise
+    except BrokenPipeError:  # stdout closed while the tables print (| head): the outputs stand
+        pass
+    finally:
+        SIGNALS.raising = False
 
 
 def _run(args: list[str]) -> None:
     try:
-        broken = False
         with output_set(on_commit=_committed):  # every output of the command, renamed together at the end
-            try:
-                app(args=args, prog_name="mcs-replay")  # Typer handles usage errors itself (exit 2)
-            except BrokenPipeError:  # stdout closed while the tables print (| head): the outputs stand
-                broken = True
-            finally:
-                if State.signal is None and SIGNALS.last is not None:
-                    State.signal = SIGNALS.last
+            _command(args)
+        SIGNALS.raising = True  # the test hook's "done": as a signal landing between the renames and exit
         at_stage("done")
-        if broken:
-            sys.exit(0)
-    except SystemExit as e:
-        if e.code in (0, None):
-            at_stage("done")
-        if State.signal is not None:
-            _stopped(State.signal)
+        SIGNALS.raising = False
+    except SystemExit:  # a usage error (typer's exit 2), --help, --version
+        SIGNALS.raising = False
+        if SIGNALS.last is not None:
+            _stopped(SIGNALS.last)
         raise
     except McsReplayError as e:
+        if SIGNALS.last is not None:
+            _stopped(SIGNALS.last)
         if State.debug:
             traceback.print_exc()
         _err(f"mcs-replay: error: {e}")
         sys.exit(2)
     except KeyboardInterrupt:
-        _stopped(State.signal or signal.SIGINT)
+        SIGNALS.raising = False
+        _stopped(SIGNALS.last or signal.SIGINT)
     except BrokenPipeError:
         sys.exit(0)
     except Exception as e:  # a bug: say so in one line unless --debug
+        if SIGNALS.last is not None:
+            _stopped(SIGNALS.last)
         if State.debug:
             raise
         _err(f"mcs-replay: internal error: {type(e).__name__}: {e} (run with --debug for the traceback)")
         sys.exit(1)
-
-
+    if SIGNALS.last is not None:  # came while the outputs were renamed or after: stop all the same
+        _stopped(SIGNALS.last)
+    sys.exit(0)

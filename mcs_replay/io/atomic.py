@@ -231,6 +231,9 @@ class OutputSet:
         entries = [e for e in self.entries if e.done]
         backups: dict[int, Path] = {}
         renamed: list[int] = []
+        if SIGNALS.last is not None and not SIGNALS.raising:  # a stop signal came after the work: no rename
+            self.discard()
+            raise KeyboardInterrupt
         SIGNALS.depth += 1
         SIGNALS.pending = None
         try:
