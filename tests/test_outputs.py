@@ -451,3 +451,17 @@ def test_csv_cut_inside_its_last_row_recovered_into_every_output(capsys, tmp_pat
     code, _, err = cli_in_process(capsys, "filter", str(log), "-s", "a", "-f", "mcs", "-o",
                                   str(tmp_path / "o2.csv"))
     assert_one_line_error(code, err, "row 202")
+
+
+def test_the_commands_preflight_for_sweep_tune_fit(tmp_path, no_reading):
+    from mcs_replay.cli.common import preflight
+    from mcs_replay.ticks import Window
+
+    kw = {"read": ReadOptions(), "window": Window(), "limits": JobLimits(), "signals": 1, "generators": 50}
+    preflight([HELI, JOY], [("--table", tmp_path / "t.csv", (".csv", ".parquet"))], **kw)
+    with pytest.raises(OutputError, match="does not exist"):
+        preflight([HELI], [("--table", tmp_path / "t.csv", (".csv",)), ("--rrd", tmp_path / "no" / "x.rrd",
+                                                                          (".rrd",))], **kw)
+    with pytest.raises(SpecError, match="memory budget"):
+        preflight([HELI], [], **{**kw, "generators": 5000, "window": Window(rate_hz=20000.0)})
+    assert no_reading == []

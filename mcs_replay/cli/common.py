@@ -403,3 +403,53 @@ def log_options(*, read: Collection[str] | None = None, window: bool = True) -> 
         return with_parameters(func, [*own[:at], *new, *own[at:]], wrapper)
 
     return decorate
+
+
+def preflight(logs: Sequence[Path], outputs: Sequence[tuple[str, Path | None, tuple[str, ...]]], *,
+              read: ReadOptions, window: Window, limits: JobLimits, signals: int, generators: int,
+              runs: int = 0, plant_rate_hz: float | None = None) -> None:
+    """The preflight of a command with several logs (sweep, tune, fit): every output path, then each log's
+    job size, before any log is read.
+
+    Call it first thing in the command, before the job (the filter and replay jobs run the same checks
+    themselves). A log whose duration cannot be had cheaply (ULog, bags) is not size-checked here.
+
+    Parameters
+    ----------
+    logs : sequence of Path
+        The inputs.
+    outputs : sequence of (str, Path or None, tuple of str)
+        Each output as (its flag, its path or None if not asked for, the suffixes it may end in).
+    read : ReadOptions
+        How the logs are read.
+    window : Window
+        The rate and the window.
+    limits : JobLimits
+        ``--force`` and ``--memory-budget``.
+    signals : int
+        Setpoints (or the plant's axes).
+    generators : int
+        Generator settings evaluated per signal (a sweep's grid size; tune: the particles).
+    runs : int
+        Closed-loop runs per log (0: open loop).
+    plant_rate_hz : float, optional
+        The plant's control rate, the tick rate when ``--rate`` is not given.
+
+    Raises
+    ------
+    OutputError
+        A bad output path (:func:`mcs_replay.io.atomic.check_outputs`).
+    SpecError
+        A job refused for its size (:func:`mcs_replay.jobs.preflight.check_job_size`).
+    """
+    from ..io.atomic import OutputPath, check_outputs
+    from ..io.probe import probe_log
+    from ..jobs.preflight import check_job_size
+
+    check_outputs([OutputPath(p, flag, suffixes) for flag, p, suffixes in outputs], logs)
+    paths = [p for _, p, _ in outputs if p is not None]
+    rate = window.rate_hz if window.rate_hz is not None else plant_rate_hz
+    for log in logs:
+        check_job_size(probe_log(log, read), rate_hz=rate, start_s=window.start_s, end_s=window.end_s,
+                       signals=signals, generators=generators, runs=runs, outputs=paths, limits=limits,
+                       source=str(log))

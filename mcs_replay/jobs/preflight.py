@@ -104,7 +104,7 @@ class JobLimits:
     """
 
     force: bool = field(default=False, metadata={
-        "flags": ("--force",),
+        "flags": ("--force",), "show_default": "off: refused",
         "help": "Run a job the preflight refuses: a rate far above the log's data rate, a memory "
         "estimate over --memory-budget, outputs larger than the free space."})
     memory_budget: str | None = field(default=None, metadata={
