@@ -465,3 +465,44 @@ def test_the_commands_preflight_for_sweep_tune_fit(tmp_path, no_reading):
     with pytest.raises(SpecError, match="memory budget"):
         preflight([HELI], [], **{**kw, "generators": 5000, "window": Window(rate_hz=20000.0)})
     assert no_reading == []
+
+
+# ---------------------------------------------------------------------------------------------------
+# time as users think of it
+
+
+def _log_time_types(path: Path) -> set[str]:
+    import pyarrow as pa
+    from rerun.chunk import RrdReader
+
+    kinds = set()
+    for chunk in RrdReader(path).stream():
+        rb = chunk.to_record_batch()
+        if "log_time" in rb.schema.names:
+            t = rb.schema.field("log_time").type
+            kinds.add("duration" if pa.types.is_duration(t) else "timestamp" if pa.types.is_timestamp(t) else
+                      str(t))
+    return kinds
+
+
+def test_relative_times_on_a_duration_timeline_wall_clock_kept(capsys, tmp_path):
+    """A CSV from 0 s showed as dates in 1970: its timeline is a duration; a wall-clock MCAP keeps dates."""
+    code, _, err = cli_in_process(capsys, "filter", str(HELI), "-s", "setpoint", "-f", "mcs", "--rrd",
+                                  str(tmp_path / "csv.rrd"))
+    assert code == 0, err
+    assert _log_time_types(tmp_path / "csv.rrd") == {"duration"}
+    code, _, err = cli_in_process(capsys, "replay", str(HELI), "-s", "setpoint", "-m", "angle", "--plant",
+                                  "helicopter", "--rrd", str(tmp_path / "replay.rrd"))
+    assert code == 0, err
+    assert _log_time_types(tmp_path / "replay.rrd") == {"duration"}
+    code, _, err = cli_in_process(capsys, "filter", str(JOY), "-s", "roll=/joy.axes[0]", "-f", "mcs", "--rrd",
+                                  str(tmp_path / "mcap.rrd"))
+    assert code == 0, err
+    assert _log_time_types(tmp_path / "mcap.rrd") == {"timestamp"}
+
+
+def test_is_relative_clock_known_answers():
+    from mcs_replay.io.rerun_writer import is_relative_clock
+
+    assert is_relative_clock(0) and is_relative_clock(12_245_000_000)  # a CSV from 0; a ULog's boot time
+    assert not is_relative_clock(1_700_000_000_000_000_000)  # 2023, Unix time

@@ -1,7 +1,9 @@
 """Write a pipeline's signals and generator outputs to a Rerun recording (.rrd) with a ready-made layout.
 
 The recording has one timeline, ``log_time`` (timestamps: integer nanoseconds on
-the log's clock), and these entities per signal ``<signal>``:
+the log's clock; for a log whose clock is relative -- a CSV from 0 s, a ULog's time since boot:
+before :data:`RELATIVE_BEFORE_NS` -- durations on that clock, so that the viewer shows ``+12.5 s``
+rather than a date in 1970), and these entities per signal ``<signal>``:
 
 - ``<signal>/setpoint``: the raw setpoint samples, as logged (drawn as a zero-order hold);
 - ``<signal>/measured``: the raw measured samples, if the log has them;
@@ -37,6 +39,7 @@ __all__ = [
     "CLIP_RATIO",
     "FILTER_COLORS",
     "MEASURED_COLOR",
+    "RELATIVE_BEFORE_NS",
     "SETPOINT_COLOR",
     "SPIKE_RATIO",
     "SUSTAIN",
@@ -47,6 +50,7 @@ __all__ = [
     "Series",
     "build_blueprint",
     "entity_path",
+    "is_relative_clock",
     "robust_range",
     "send_series",
     "signal_panels",
@@ -56,6 +60,29 @@ __all__ = [
 
 TIMELINE = "log_time"
 """The timeline of every recording: timestamps on the log's clock (a :class:`Series` may use its own)."""
+
+RELATIVE_BEFORE_NS = 315_532_800_000_000_000
+"""1980-01-01 in ns since the Unix epoch: a log that starts before is on a relative clock (no wall-clock
+log is that old), and its recording's timeline is a duration."""
+
+
+def is_relative_clock(start_ns: int) -> bool:
+    """Whether a log starting at ``start_ns`` (ns on its clock) is on a relative clock.
+
+    Parameters
+    ----------
+    start_ns : int
+        The log's first time, ns.
+    """
+    return int(start_ns) < RELATIVE_BEFORE_NS
+
+
+def _time_column(name: str, t_ns: np.ndarray, duration: bool) -> Any:
+    import rerun as rr
+
+    if duration:
+        return rr.TimeColumn(name, duration=np.asarray(t_ns, dtype=np.int64).astype("timedelta64[ns]"))
+    return rr.TimeColumn(name, timestamp=np.asarray(t_ns, dtype=np.int64).astype("datetime64[ns]"))
 
 Color = tuple[int, int, int]
 
@@ -397,7 +424,7 @@ def build_blueprint(groups: Sequence[PanelGroup], *, timeline: str = TIMELINE) -
     )
 
 
-def send_series(rec: rr.RecordingStream, s: Series, out_path: Path) -> None:
+def send_series(rec: rr.RecordingStream, s: Series, out_path: Path, *, duration: bool = False) -> None:
     """Log one series's style (static) and its samples (one column-wise send) to a recording.
 
     Parameters
@@ -408,6 +435,8 @@ def send_series(rec: rr.RecordingStream, s: Series, out_path: Path) -> None:
         The series.
     out_path : Path
         The recording's file, for the error message.
+    duration : bool
+        Send ``log_time`` as durations (a relative clock, :func:`is_relative_clock`), not timestamps.
 
     Raises
     ------
@@ -432,7 +461,7 @@ def send_series(rec: rr.RecordingStream, s: Series, out_path: Path) -> None:
     if not v.size:
         return
     if s.timeline == TIMELINE:
-        index = rr.TimeColumn(TIMELINE, timestamp=t.astype("datetime64[ns]"))
+        index = _time_column(TIMELINE, t, duration)
     else:
         index = rr.TimeColumn(s.timeline, sequence=t)
         v = np.where(np.isfinite(v), v, np.nan)
@@ -440,7 +469,7 @@ def send_series(rec: rr.RecordingStream, s: Series, out_path: Path) -> None:
 
 
 
-def _send_body(rec: rr.RecordingStream, b: Body3D, out_path: Path) -> None:
+def _send_body(rec: rr.RecordingStream, b: Body3D, out_path: Path, duration: bool = False) -> None:
     """Log a body: its whole trajectory (static), a cross for its arms, and its pose per tick."""
     import rerun as rr
 
@@ -462,7 +491,7 @@ def _send_body(rec: rr.RecordingStream, b: Body3D, out_path: Path) -> None:
     rec.log(f"{b.path}/body/frame", rr.Boxes3D(half_sizes=[[a, a / 8, a / 20], [a / 8, a, a / 20]],
                                                colors=[b.color, b.color], labels=[b.name, ""],
                                                fill_mode="Solid"), static=True)
-    index = rr.TimeColumn(TIMELINE, timestamp=t.astype("datetime64[ns]"))
+    index = _time_column(TIMELINE, t, duration)
     rec.send_columns(f"{b.path}/body", indexes=[index],
                      columns=rr.Transform3D.columns(translation=pos, quaternion=quat))
 
@@ -471,7 +500,8 @@ def write_recording(out_path: Path, series: Sequence[Series], groups: Sequence[P
                     app_id: str = "mcs-replay", recording_name: str | None = None,
                     bodies: Sequence[Body3D] = (), texts: Mapping[str, str] | None = None,
                     timeline: str = TIMELINE,
-                    properties: Mapping[str, Mapping[str, str]] | None = None) -> None:
+                    properties: Mapping[str, Mapping[str, str]] | None = None,
+                    duration: bool = False) -> None:
     """Write series and a blueprint made of panel groups to an .rrd file.
 
     Parameters
@@ -496,6 +526,8 @@ def write_recording(out_path: Path, series: Sequence[Series], groups: Sequence[P
         Recording properties: name -> (key -> text), each sent with ``send_property`` (shown in the
         viewer's recording panel), e.g. the recovery record ``mcs_replay.recovery``
         (:mod:`mcs_replay.io.recovery`).
+    duration : bool
+        ``log_time`` as durations (a log on a relative clock: :func:`is_relative_clock`).
 
     Raises
     ------
@@ -519,9 +551,9 @@ def write_recording(out_path: Path, series: Sequence[Series], groups: Sequence[P
         for path, text in (texts or {}).items():
             rec.log(path, rr.TextDocument(text), static=True)
         for s in series:
-            send_series(rec, s, out_path)
+            send_series(rec, s, out_path, duration=duration)
         for b in bodies:
-            _send_body(rec, b, out_path)
+            _send_body(rec, b, out_path, duration)
         try:
             rec.flush()
         except (OSError, RuntimeError) as e:
@@ -534,7 +566,8 @@ def write_recording(out_path: Path, series: Sequence[Series], groups: Sequence[P
 
 def write_rrd(out_path: Path, result: PipelineResult, *, app_id: str = "mcs-replay",
               recording_name: str | None = None,
-              properties: Mapping[str, Mapping[str, str]] | None = None) -> None:
+              properties: Mapping[str, Mapping[str, str]] | None = None,
+              duration: bool | None = None) -> None:
     """Write every signal's raw setpoint, measured state and generator outputs to an .rrd file.
 
     The recording opens on one column of three panels per signal (position:
@@ -559,6 +592,9 @@ def write_rrd(out_path: Path, result: PipelineResult, *, app_id: str = "mcs-repl
         The name the viewer shows for the recording.
     properties : mapping, optional
         Recording properties (:func:`write_recording`).
+    duration : bool, optional
+        ``log_time`` as durations; None: when the grid's origin is on a relative clock
+        (:func:`is_relative_clock`).
 
     Raises
     ------
@@ -573,5 +609,7 @@ def write_rrd(out_path: Path, result: PipelineResult, *, app_id: str = "mcs-repl
         s, g = signal_panels(sig, result.grid.t_ns)
         series.extend(s)
         groups.append(g)
+    if duration is None:
+        duration = is_relative_clock(result.grid.origin_ns)
     write_recording(out_path, series, groups, app_id=app_id, recording_name=recording_name,
-                    properties=properties)
+                    properties=properties, duration=duration)

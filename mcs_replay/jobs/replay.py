@@ -298,7 +298,7 @@ def _write_rrd(path: Path, plant: Any, batch: SimBatch, named: dict, frame: Fram
                properties: dict[str, Any] | None = None) -> None:
     """The plots in the log's frame (beside the recorded signals); the 3-D view in the model's (z up)."""
     from ..io.atomic import atomic_output
-    from ..io.rerun_writer import Body3D, Panel, PanelGroup, Series, write_recording
+    from ..io.rerun_writer import Body3D, Panel, PanelGroup, Series, is_relative_clock, write_recording
 
     model_batch, batch = batch, batch_in_frame(batch, frame)
     in_frame = f", {frame.value} frame" if frame is not None else ""
@@ -348,7 +348,7 @@ def _write_rrd(path: Path, plant: Any, batch: SimBatch, named: dict, frame: Fram
     with atomic_output(path) as tmp:
         write_recording(tmp, series, groups, bodies=bodies,
                         recording_name=f"replay {name} ({batch.mode.value} mode{in_frame})",
-                        properties=properties)
+                        properties=properties, duration=is_relative_clock(int(t[0]) if len(t) else 0))
 
 
 def _quaternion_xyzw(roll: np.ndarray, pitch: np.ndarray, yaw: np.ndarray) -> np.ndarray:
