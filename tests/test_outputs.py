@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import warnings
 from pathlib import Path
 
 import pandas as pd
@@ -506,3 +507,155 @@ def test_is_relative_clock_known_answers():
 
     assert is_relative_clock(0) and is_relative_clock(12_245_000_000)  # a CSV from 0; a ULog's boot time
     assert not is_relative_clock(1_700_000_000_000_000_000)  # 2023, Unix time
+
+
+# ---------------------------------------------------------------------------------------------------
+# live in the viewer: --rrd -, --connect, --spawn
+
+
+def test_rrd_to_stdout_is_a_valid_recording_and_the_tables_go_to_stderr(tmp_path):
+    import subprocess
+    import sys
+
+    from .conftest import verify_rrd
+
+    proc = subprocess.run([sys.executable, "-m", "mcs_replay", "filter", str(HELI), "-s", "setpoint", "-f",
+                           "mcs", "--rrd", "-"], capture_output=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr.decode()
+    out = tmp_path / "stdout.rrd"
+    out.write_bytes(proc.stdout)
+    verify_rrd(out)  # nothing but the recording on stdout
+    assert b"lag [ms]" in proc.stderr  # the table, on stderr
+    assert list(tmp_path.iterdir()) == [out]
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_connect_streams_into_a_headless_receiver(tmp_path):
+    """`--connect ADDR` against Rerun's own headless receiver (`rerun --port P --save FILE`)."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from rerun.chunk import RrdReader
+
+    from .conftest import RERUN
+
+    if not RERUN.exists():
+        pytest.skip("the rerun binary is not installed beside this Python")
+    port, saved = _free_port(), tmp_path / "received.rrd"
+    log = tmp_path / "receiver.log"
+    with log.open("w") as f:
+        receiver = subprocess.Popen([str(RERUN), "--port", str(port), "--save", str(saved)], stdout=f,
+                                    stderr=subprocess.STDOUT)
+    try:
+        deadline = time.monotonic() + 120  # waits for a condition (the receiver listening), not a guess
+        while "Listening for gRPC connections" not in log.read_text():
+            assert receiver.poll() is None and time.monotonic() < deadline, log.read_text()
+            time.sleep(0.05)
+        proc = subprocess.run([sys.executable, "-m", "mcs_replay", "filter", str(HELI), "-s", "setpoint",
+                               "-f", "mcs", "--connect", f"rerun+http://127.0.0.1:{port}/proxy", "-q"],
+                              capture_output=True, text=True, timeout=300)
+        assert proc.returncode == 0, proc.stderr
+    finally:
+        receiver.send_signal(signal.SIGINT)
+        receiver.wait(timeout=60)
+    with warnings.catch_warnings():  # the receiver, stopped with Ctrl-C, may write no footer
+        warnings.simplefilter("ignore")
+        entities = {c.entity_path for c in RrdReader(saved).stream()}
+    assert {"/setpoint/setpoint", "/setpoint/mcs/q", "/setpoint/mcs/qd"} <= entities
+    assert {p.name for p in tmp_path.iterdir()} == {saved.name, log.name}  # no file of ours
+
+
+@pytest.fixture
+def sdk_edge(monkeypatch: pytest.MonkeyPatch) -> dict[str, list]:
+    """The Rerun SDK's network edge, recorded instead of used: spawn, the sinks."""
+    import rerun as rr
+
+    calls: dict[str, list] = {"spawn": [], "sinks": [], "grpc": []}
+    monkeypatch.setattr(rr.RecordingStream, "spawn", lambda self, **kw: calls["spawn"].append(kw))
+    monkeypatch.setattr(rr.RecordingStream, "set_sinks",
+                        lambda self, *sinks, default_blueprint=None: calls["sinks"].append(
+                            (sinks, default_blueprint)))
+
+    class Grpc:
+        def __init__(self, url=None):
+            calls["grpc"].append(url)
+
+    monkeypatch.setattr(rr, "GrpcSink", Grpc)
+    return calls
+
+
+def test_spawn_starts_a_viewer_and_streams_with_the_blueprint(capsys, tmp_path, sdk_edge):
+    code, _, err = cli_in_process(capsys, "filter", str(HELI), "-s", "setpoint", "-f", "mcs", "--spawn", "-q")
+    assert code == 0, err
+    assert sdk_edge["spawn"] == [{"connect": False}]
+    assert sdk_edge["grpc"] == [None]  # the spawned viewer's default address
+    (sinks, blueprint), = sdk_edge["sinks"]
+    assert len(sinks) == 1 and blueprint is not None
+
+
+def test_connect_without_address_uses_rerun_default_and_writes_the_file_too(capsys, tmp_path, sdk_edge):
+    from mcs_replay.cli.common import DEFAULT_CONNECT
+    from mcs_replay.io.rerun_writer import DEFAULT_CONNECT as WRITER_DEFAULT
+
+    assert DEFAULT_CONNECT == WRITER_DEFAULT
+    code, _, err = cli_in_process(capsys, "filter", str(HELI), "--connect", "-s", "setpoint", "-f", "mcs",
+                                  "--rrd", str(tmp_path / "x.rrd"), "-q")
+    assert code == 0, err
+    assert sdk_edge["grpc"] == [DEFAULT_CONNECT] and sdk_edge["spawn"] == []
+    (sinks, _), = sdk_edge["sinks"]
+    assert len(sinks) == 2  # the file (a temporary one, renamed at the end) and the viewer
+    code, _, err = cli_in_process(capsys, "replay", str(HELI), "-s", "setpoint", "--plant", "helicopter",
+                                  "--connect", "localhost:9000", "-q")
+    assert code == 0, err
+    assert sdk_edge["grpc"][-1] == "localhost:9000"
+
+
+def test_spawn_and_connect_together_refused(capsys, tmp_path):
+    code, _, err = cli_in_process(capsys, "filter", str(HELI), "-s", "setpoint", "-f", "mcs", "--spawn",
+                                  "--connect", "localhost:9000")
+    assert_one_line_error(code, err, "--spawn or --connect")
+
+
+# ---------------------------------------------------------------------------------------------------
+# a picture without a viewer
+
+
+@pytest.mark.parametrize("suffix, magic", [(".png", b"\x89PNG"), (".svg", b"<?xml"),
+                                           (".html", b"<!DOCTYPE html>")])
+def test_filter_plot(capsys, tmp_path, suffix, magic):
+    pytest.importorskip("matplotlib")
+    out = tmp_path / f"p{suffix}"
+    code, _, err = cli_in_process(capsys, "filter", str(HELI), "-s", "setpoint", "-m", "angle", "-f", "mcs",
+                                  "-f", "fd", "--plot", str(out))
+    assert code == 0, err
+    data = out.read_bytes()
+    assert data.startswith(magic)
+    if suffix != ".png":
+        text = data.decode()
+        assert "<svg" in text and "time since the log" in text and "setpoint [its unit]" in text
+
+
+def test_replay_plot_and_bad_suffix(capsys, tmp_path, no_reading):
+    code, _, err = cli_in_process(capsys, "replay", str(HELI), "-s", "setpoint", "--plant", "helicopter",
+                                  "--plot", str(tmp_path / "p.jpg"))
+    assert_one_line_error(code, err, "must end in .png or .svg or .html")
+    assert no_reading == []
+
+
+def test_replay_plot_draws_every_run(capsys, tmp_path):
+    pytest.importorskip("matplotlib")
+    out = tmp_path / "r.svg"
+    code, _, err = cli_in_process(capsys, "replay", str(HELI), "-s", "setpoint", "-m", "angle", "--plant",
+                                  "helicopter", "--plot", str(out))
+    assert code == 0, err
+    text = out.read_text()
+    assert "angle [rad]" in text and "recorded" in text and "conventional" in text and "mcs" in text

@@ -12,6 +12,7 @@ the stop signals: the work is done, the exit status is the command's.
 
 from __future__ import annotations
 
+import re
 import signal
 import sys
 import traceback
@@ -126,6 +127,9 @@ def main(argv: Sequence[str] | None = None, *, process: bool = False) -> None:
         SIGNALS.last = None
     State.committed = False
     State.process = process
+    from .common import take_stdout
+
+    take_stdout(False)
     State.warned = set()
     handlers = _catch_signals()
     try:
@@ -137,8 +141,25 @@ def main(argv: Sequence[str] | None = None, *, process: bool = False) -> None:
                 signal.signal(sig, old if old is not None else signal.SIG_DFL)
 
 
+_ADDRESS_RE = re.compile(r"^([a-z][a-z0-9+.-]*://|[\w.-]+:\d+(/.*)?$)", re.IGNORECASE)
+
+
+def _connect_default(args: list[str]) -> list[str]:
+    """``--connect`` with no address (last, or before another option or a path) gets Rerun's default."""
+    from .common import DEFAULT_CONNECT
+
+    end = args.index("--") if "--" in args else len(args)
+    out = []
+    for i, a in enumerate(args):
+        out.append(a)
+        if i < end and a == "--connect" and (i + 1 >= end or not _ADDRESS_RE.match(args[i + 1])):
+            out.append(DEFAULT_CONNECT)
+    return out
+
+
 def _global_first(args: list[str]) -> list[str]:
     """``--debug`` anywhere before a ``--`` (after the subcommand too) goes first, where the root takes it."""
+    args = _connect_default(args)
     end = args.index("--") if "--" in args else len(args)
     if "--debug" not in args[:end]:
         return args

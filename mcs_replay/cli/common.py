@@ -27,24 +27,79 @@ if TYPE_CHECKING:
     from ..signals import SignalSpec
     from ..sim import CompareMode
 
-__all__ = ["CompareOpt", "FilterOpt", "FrameOpt", "KinematicsOpt", "LogArg", "LogsArg", "MeasuredOpt",
-           "NoiseOpt", "PlantOpt", "PlantParamsOpt", "ProgressBar", "QuietOpt", "SeedOpt", "SetpointModeOpt",
-           "SetpointOpt", "Stages", "StepsOpt",
-           "compare_mode", "console", "err", "fmt", "log_options", "signal_specs", "step_detection",
-           "undefined_cell", "with_parameters"]
+__all__ = ["DEFAULT_CONNECT", "CompareOpt", "ConnectOpt", "FilterOpt", "FrameOpt", "KinematicsOpt", "LogArg",
+           "LogsArg", "MeasuredOpt", "NoiseOpt", "PlantOpt", "PlantParamsOpt", "PlotOpt", "ProgressBar",
+           "QuietOpt", "SeedOpt", "SetpointModeOpt", "SetpointOpt", "SpawnOpt", "Stages", "StepsOpt",
+           "compare_mode", "console", "err", "fmt", "live_target", "log_options", "preflight", "signal_specs",
+           "step_detection", "take_stdout", "undefined_cell", "with_parameters"]
 
 F = TypeVar("F", bound=Callable[..., Any])
+
+
+_STDOUT_TAKEN: list[bool] = [False]  # stdout carries data (--rrd -): the tables go to stderr
+
+
+def take_stdout(taken: bool = True) -> None:
+    """Say that stdout carries a recording (``--rrd -``): :func:`console` prints on stderr from now on.
+
+    Parameters
+    ----------
+    taken : bool
+        True: stdout is data; False: stdout is the tables' again.
+    """
+    _STDOUT_TAKEN[0] = taken
 
 
 def console() -> Any:
     """A console for stdout: the terminal's width, or a wide page when stdout is a file or a pipe.
 
     Markup and highlighting are off: every string printed (column names such as ``Roll [rad]``, topics,
-    selectors, titles) is shown as it is, never read as rich markup.
+    selectors, titles) is shown as it is, never read as rich markup. When stdout carries a recording
+    (:func:`take_stdout`), the console is stderr's.
     """
     from rich.console import Console
 
+    if _STDOUT_TAKEN[0]:
+        return Console(stderr=True, soft_wrap=True, markup=False, highlight=False)
     return Console(soft_wrap=True, width=None if sys.stdout.isatty() else 160, markup=False, highlight=False)
+
+
+DEFAULT_CONNECT = "rerun+http://127.0.0.1:9876/proxy"
+"""``--connect`` without an address: Rerun's default viewer (io.rerun_writer.DEFAULT_CONNECT, without
+importing it at start-up)."""
+
+PlotOpt = Annotated[Path | None, typer.Option(
+    "--plot", metavar="OUT.png|OUT.svg|OUT.html", show_default="not drawn",
+    help="A picture of the run, for those who do not open a viewer: the setpoints, the measured state and "
+    "every generator or run, against time (matplotlib: pip install 'mcs-replay[plot]').")]
+SpawnOpt = Annotated[bool, typer.Option(
+    "--spawn", help="Start a Rerun viewer and stream the recording into it (as Rerun's examples' --spawn).")]
+ConnectOpt = Annotated[str | None, typer.Option(
+    "--connect", metavar="[ADDR]", show_default="not streamed",
+    help="Stream the recording into a running Rerun viewer at ADDR (default, with no ADDR: "
+    "rerun+http://127.0.0.1:9876/proxy, the viewer's own).")]
+
+
+def live_target(spawn: bool, connect: str | None) -> str | None:
+    """The viewer to stream into from ``--spawn`` and ``--connect``.
+
+    Parameters
+    ----------
+    spawn : bool
+        ``--spawn``.
+    connect : str or None
+        ``--connect``'s address.
+
+    Raises
+    ------
+    SpecError
+        If both are given.
+    """
+    if spawn and connect is not None:
+        from ..exceptions import SpecError
+
+        raise SpecError("give --spawn or --connect, not both")
+    return "spawn" if spawn else connect
 
 
 def err(text: str) -> None:

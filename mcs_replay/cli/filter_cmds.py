@@ -13,15 +13,20 @@ from ..jobs.preflight import DEFAULT_LIMITS, JobLimits
 from ..ticks import Window
 from .app import State, app
 from .common import (
+    ConnectOpt,
     FilterOpt,
     LogArg,
     MeasuredOpt,
+    PlotOpt,
     QuietOpt,
     SetpointOpt,
+    SpawnOpt,
     Stages,
     console,
+    live_target,
     log_options,
     signal_specs,
+    take_stdout,
 )
 from .config import log_command
 
@@ -175,8 +180,12 @@ def filter_(
     out: Annotated[Path | None, typer.Option(
         "-o", "--out", show_default="not written",
         help="OUT.mcap (the input plus new channels) or OUT.csv (one row per tick).")] = None,
-    rrd: Annotated[Path | None, typer.Option("--rrd", show_default="not written",
-                                             help="A Rerun recording to write.")] = None,
+    rrd: Annotated[Path | None, typer.Option(
+        "--rrd", show_default="not written",
+        help="A Rerun recording to write; - streams it to stdout (| rerun -).")] = None,
+    spawn: SpawnOpt = False,
+    connect: ConnectOpt = None,
+    plot: PlotOpt = None,
     limits: JobLimits = DEFAULT_LIMITS,
     quiet: QuietOpt = False,
 ) -> None:
@@ -189,11 +198,15 @@ def filter_(
     from ..jobs.filter import FilterJob, run_filter_job
     from ..spec import parse_filter_specs
 
-    if out is None and rrd is None:
-        raise OutputError("nothing to write: give -o OUT.mcap|OUT.csv and/or --rrd OUT.rrd")
+    live = live_target(spawn, connect)
+    if out is None and rrd is None and live is None and plot is None:
+        raise OutputError("nothing to write: give -o OUT.mcap|OUT.csv and/or --rrd OUT.rrd (or --spawn, "
+                          "--connect, --plot)")
+    if rrd is not None and str(rrd) == "-":
+        take_stdout()
     job = FilterJob(log=log, setpoints=signal_specs(setpoint), measured=signal_specs(measured),
                     filters=parse_filter_specs(filters), read=read, window=window, out=out, rrd=rrd,
-                    limits=limits)
+                    limits=limits, live=live, plot=plot)
     stages = Stages(quiet)
     try:
         report = run_filter_job(job, command_line=["mcs-replay", *State.argv], progress=stages)

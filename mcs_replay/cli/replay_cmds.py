@@ -13,6 +13,7 @@ from ..ticks import Window
 from .app import State, app
 from .common import (
     CompareOpt,
+    ConnectOpt,
     FrameOpt,
     KinematicsOpt,
     LogArg,
@@ -20,16 +21,20 @@ from .common import (
     NoiseOpt,
     PlantOpt,
     PlantParamsOpt,
+    PlotOpt,
     QuietOpt,
     SeedOpt,
     SetpointModeOpt,
     SetpointOpt,
+    SpawnOpt,
     Stages,
     StepsOpt,
     compare_mode,
     console,
+    live_target,
     signal_specs,
     step_detection,
+    take_stdout,
     undefined_cell,
 )
 from .config import log_command
@@ -64,10 +69,14 @@ def replay(
     steps: StepsOpt = None,
     table: Annotated[Path | None, typer.Option("--table", show_default="not written",
                                                          help="Write the metrics as CSV.")] = None,
-    rrd: Annotated[Path | None, typer.Option("--rrd", show_default="not written",
-                                                       help="A Rerun recording to write.")] = None,
+    rrd: Annotated[Path | None, typer.Option(
+        "--rrd", show_default="not written",
+        help="A Rerun recording to write; - streams it to stdout (| rerun -).")] = None,
     out: Annotated[Path | None, typer.Option("-o", "--out", show_default="not written",
                                                              help="An augmented MCAP to write.")] = None,
+    spawn: SpawnOpt = False,
+    connect: ConnectOpt = None,
+    plot: PlotOpt = None,
     limits: JobLimits = DEFAULT_LIMITS,
     quiet: QuietOpt = False,
 ) -> None:
@@ -79,11 +88,15 @@ def replay(
     from ..jobs.replay import ReplayJob, run_replay_job
     from ..sim import parse_noise
 
+    live = live_target(spawn, connect)
+    if rrd is not None and str(rrd) == "-":
+        take_stdout()
     job = ReplayJob(log=log, setpoints=signal_specs(setpoint), measured=signal_specs(measured), plant=plant,
                     setpoint_mode=setpoint_mode, frame=parse_frame(frame), kinematics=kinematics,
                     runs=list(runs or []), mode=compare_mode(compare),
                     noise=parse_noise(noise, seed), plant_params=plant_params, read=read, window=window,
-                    out=out, rrd=rrd, table=table, step_detection=step_detection(steps), limits=limits)
+                    out=out, rrd=rrd, table=table, step_detection=step_detection(steps), limits=limits,
+                    live=live, plot=plot)
     stages = Stages(quiet)
     try:
         report = run_replay_job(job, command_line=["mcs-replay", *State.argv], progress=stages)

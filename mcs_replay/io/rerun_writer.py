@@ -37,11 +37,14 @@ if TYPE_CHECKING:
 
 __all__ = [
     "CLIP_RATIO",
+    "DEFAULT_CONNECT",
     "FILTER_COLORS",
     "MEASURED_COLOR",
     "RELATIVE_BEFORE_NS",
     "SETPOINT_COLOR",
+    "SPAWN",
     "SPIKE_RATIO",
+    "STDOUT",
     "SUSTAIN",
     "TIMELINE",
     "Body3D",
@@ -60,6 +63,13 @@ __all__ = [
 
 TIMELINE = "log_time"
 """The timeline of every recording: timestamps on the log's clock (a :class:`Series` may use its own)."""
+
+STDOUT = "-"
+"""``--rrd -``: the recording goes to stdout."""
+SPAWN = "spawn"
+"""``live`` of ``--spawn``: start a viewer and stream into it."""
+DEFAULT_CONNECT = "rerun+http://127.0.0.1:9876/proxy"
+"""Where ``--connect`` streams without an address: Rerun's default viewer."""
 
 RELATIVE_BEFORE_NS = 315_532_800_000_000_000
 """1980-01-01 in ns since the Unix epoch: a log that starts before is on a relative clock (no wall-clock
@@ -496,18 +506,19 @@ def _send_body(rec: rr.RecordingStream, b: Body3D, out_path: Path, duration: boo
                      columns=rr.Transform3D.columns(translation=pos, quaternion=quat))
 
 
-def write_recording(out_path: Path, series: Sequence[Series], groups: Sequence[PanelGroup], *,
+def write_recording(out_path: Path | None, series: Sequence[Series], groups: Sequence[PanelGroup], *,
                     app_id: str = "mcs-replay", recording_name: str | None = None,
                     bodies: Sequence[Body3D] = (), texts: Mapping[str, str] | None = None,
                     timeline: str = TIMELINE,
                     properties: Mapping[str, Mapping[str, str]] | None = None,
-                    duration: bool = False) -> None:
+                    duration: bool = False, live: str | None = None) -> None:
     """Write series and a blueprint made of panel groups to an .rrd file.
 
     Parameters
     ----------
-    out_path : Path
-        The file to write (replaced if it exists).
+    out_path : Path or None
+        The file to write (replaced if it exists); ``-`` (:data:`STDOUT`): stream to stdout (for
+        ``| rerun -``); None: no file (``live`` only).
     series : sequence of Series
         Every series to log; each panel's paths should be among theirs.
     groups : sequence of PanelGroup
@@ -528,6 +539,9 @@ def write_recording(out_path: Path, series: Sequence[Series], groups: Sequence[P
         (:mod:`mcs_replay.io.recovery`).
     duration : bool
         ``log_time`` as durations (a log on a relative clock: :func:`is_relative_clock`).
+    live : str, optional
+        Stream to a viewer too: :data:`SPAWN` starts one (``--spawn``), else the gRPC address of a
+        running one (``--connect``, e.g. :data:`DEFAULT_CONNECT`).
 
     Raises
     ------
@@ -538,12 +552,31 @@ def write_recording(out_path: Path, series: Sequence[Series], groups: Sequence[P
 
     if not groups:
         raise OutputError("nothing to write: no panel", source=str(out_path))
+    to_stdout = out_path is not None and str(out_path) == STDOUT
+    if to_stdout and live is not None:
+        raise OutputError("--rrd - streams to stdout: give --spawn/--connect without it, or --rrd FILE",
+                          source=STDOUT)
+    if out_path is None and live is None:
+        raise OutputError("nothing to write: no file and no viewer")
+    where = str(out_path) if out_path is not None else str(live)
+    blueprint = build_blueprint(groups, timeline=timeline)
     rec = rr.RecordingStream(app_id, send_properties=True)
     try:
         try:
-            rec.save(str(out_path), default_blueprint=build_blueprint(groups, timeline=timeline))
-        except (OSError, RuntimeError) as e:  # rerun's "Failed to create file: ..."
-            raise OutputError(f"cannot write the Rerun recording: {e}", source=str(out_path)) from None
+            if to_stdout:
+                rec.stdout(default_blueprint=blueprint)  # for `| rerun -`
+            elif live is None:
+                rec.save(str(out_path), default_blueprint=blueprint)
+            else:
+                sinks: list[Any] = [rr.FileSink(str(out_path))] if out_path is not None else []
+                if live == SPAWN:  # a viewer of its own, as Rerun's examples' --spawn
+                    rec.spawn(connect=False)
+                    sinks.append(rr.GrpcSink())
+                else:
+                    sinks.append(rr.GrpcSink(live))
+                rec.set_sinks(*sinks, default_blueprint=blueprint)
+        except (OSError, RuntimeError, ValueError) as e:  # rerun's "Failed to create file: ..."
+            raise OutputError(f"cannot write the Rerun recording: {e}", source=where) from None
         if recording_name:
             rec.send_recording_name(recording_name)
         for name, values in (properties or {}).items():
@@ -551,23 +584,23 @@ def write_recording(out_path: Path, series: Sequence[Series], groups: Sequence[P
         for path, text in (texts or {}).items():
             rec.log(path, rr.TextDocument(text), static=True)
         for s in series:
-            send_series(rec, s, out_path, duration=duration)
+            send_series(rec, s, Path(where), duration=duration)
         for b in bodies:
-            _send_body(rec, b, out_path, duration)
+            _send_body(rec, b, Path(where), duration)
         try:
             rec.flush()
         except (OSError, RuntimeError) as e:
-            raise OutputError(f"cannot write the Rerun recording: {e}", source=str(out_path)) from None
+            raise OutputError(f"cannot write the Rerun recording: {e}", source=where) from None
     finally:
         rec.disconnect()
-    if not Path(out_path).is_file():
+    if out_path is not None and not to_stdout and not Path(out_path).is_file():
         raise OutputError("the Rerun recording was not written", source=str(out_path))
 
 
-def write_rrd(out_path: Path, result: PipelineResult, *, app_id: str = "mcs-replay",
+def write_rrd(out_path: Path | None, result: PipelineResult, *, app_id: str = "mcs-replay",
               recording_name: str | None = None,
               properties: Mapping[str, Mapping[str, str]] | None = None,
-              duration: bool | None = None) -> None:
+              duration: bool | None = None, live: str | None = None) -> None:
     """Write every signal's raw setpoint, measured state and generator outputs to an .rrd file.
 
     The recording opens on one column of three panels per signal (position:
@@ -582,8 +615,8 @@ def write_rrd(out_path: Path, result: PipelineResult, *, app_id: str = "mcs-repl
 
     Parameters
     ----------
-    out_path : Path
-        The file to write (replaced if it exists).
+    out_path : Path or None
+        The file to write (replaced if it exists); ``-``: stdout; None: no file (``live`` only).
     result : PipelineResult
         The pipeline's grid and per-signal results.
     app_id : str
@@ -595,6 +628,8 @@ def write_rrd(out_path: Path, result: PipelineResult, *, app_id: str = "mcs-repl
     duration : bool, optional
         ``log_time`` as durations; None: when the grid's origin is on a relative clock
         (:func:`is_relative_clock`).
+    live : str, optional
+        Stream to a viewer too (:func:`write_recording`).
 
     Raises
     ------
@@ -612,4 +647,4 @@ def write_rrd(out_path: Path, result: PipelineResult, *, app_id: str = "mcs-repl
     if duration is None:
         duration = is_relative_clock(result.grid.origin_ns)
     write_recording(out_path, series, groups, app_id=app_id, recording_name=recording_name,
-                    properties=properties, duration=duration)
+                    properties=properties, duration=duration, live=live)

@@ -43,6 +43,10 @@ class FilterJob(Sampling):
     """``--rrd``."""
     limits: JobLimits = DEFAULT_LIMITS
     """``--force`` and ``--memory-budget``: how big the job may be (:mod:`~.preflight`)."""
+    live: str | None = None
+    """Stream the recording into a viewer too: ``spawn`` (``--spawn``) or a gRPC address (``--connect``)."""
+    plot: Path | None = None
+    """``--plot``: a picture (``.png``, ``.svg``, ``.html``)."""
 
 
 @dataclass(frozen=True)
@@ -63,13 +67,19 @@ def _check_outputs(job: FilterJob) -> None:
     from ..io.atomic import OutputPath, check_outputs
 
     check_outputs([OutputPath(job.out, "-o", (".mcap", ".csv")),
-                   OutputPath(job.rrd, "--rrd", (".rrd",), "the Rerun recording")], [job.log])
+                   OutputPath(_file(job.rrd), "--rrd", (".rrd",), "the Rerun recording"),
+                   OutputPath(job.plot, "--plot", (".png", ".svg", ".html"), "the plot")], [job.log])
+
+
+def _file(rrd: Path | None) -> Path | None:
+    """``--rrd``'s file; None for none or ``-`` (stdout)."""
+    return None if rrd is None or str(rrd) == "-" else rrd
 
 
 def _check_size(job: FilterJob, probe: object, progress: Progress) -> None:
     from .preflight import check_job_size
 
-    outputs = [p for p in (job.out, job.rrd) if p is not None]
+    outputs = [p for p in (job.out, _file(job.rrd)) if p is not None]
     try:
         size = job.log.stat().st_size if job.log.is_file() else 0
     except OSError:
@@ -134,20 +144,56 @@ def run_filter_job(job: FilterJob, *, command_line: Sequence[str] = (),
                 _write_out(job, log, result, command_line, tmp)
                 at_stage("write")
             written.append(job.out)
-        if job.rrd is not None:
-            say(f"writing {job.rrd}")
+        if job.rrd is not None or job.live is not None:
+            say(f"writing {job.rrd or 'to the viewer'}")
             from ..io.recovery import RECORD_NAME, recovery_record
             from ..io.rerun_writer import write_rrd
 
             record = recovery_record(log)
-            with outputs.file(job.rrd) as tmp:
-                write_rrd(tmp, result, recording_name=job.log.name,
-                          properties={RECORD_NAME: record} if record else None)
+            rrd_args = {"recording_name": job.log.name, "live": job.live,
+                        "properties": {RECORD_NAME: record} if record else None}
+            rrd_file = _file(job.rrd)
+            if rrd_file is None:  # stdout or a viewer only: streamed, no file to rename
+                write_rrd(job.rrd, result, **rrd_args)  # type: ignore[arg-type]
+            else:
+                with outputs.file(rrd_file) as tmp:
+                    write_rrd(tmp, result, **rrd_args)  # type: ignore[arg-type]
+                    at_stage("write")
+                written.append(rrd_file)
+        if job.plot is not None:
+            say(f"drawing {job.plot}")
+            from ..io.plot_writer import write_plot
+
+            with outputs.file(job.plot) as tmp:
+                write_plot(tmp, _plot_panels(result), title=f"{job.log.name}: {len(result.grid)} ticks at "
+                           f"{result.rate.rate_hz:g} Hz", suffix=job.plot.suffix)
                 at_stage("write")
-            written.append(job.rrd)
+            written.append(job.plot)
     for p in written:
         progress.info(f"wrote {p}")
     return FilterReport(result, log, written)
+
+
+def _plot_panels(result: PipelineResult) -> list:
+    """Per signal: the setpoint, the measured state and every generator's q; then every generator's q̇."""
+    import numpy as np
+
+    from ..io.plot_writer import Line, PlotPanel
+    from ..io.rerun_writer import FILTER_COLORS, MEASURED_COLOR, SETPOINT_COLOR
+
+    t = (np.asarray(result.grid.t_ns) - result.grid.origin_ns) / 1e9
+    panels = []
+    for s in result.signals:
+        lines = [Line("setpoint (held)", t, s.x, SETPOINT_COLOR, step=True)]
+        if s.measured is not None:
+            lines.append(Line("measured", t, s.measured, MEASURED_COLOR, dashed=True))
+        colors = [FILTER_COLORS[k % len(FILTER_COLORS)] for k in range(len(s.runs))]
+        lines += [Line(f"{r.label} q", t, r.output.q, c) for r, c in zip(s.runs, colors, strict=True)]
+        panels.append(PlotPanel(f"{s.name}: setpoint and every generator's reference q",
+                                f"{s.name} [its unit]", lines))
+        rates = [Line(f"{r.label} q̇", t, r.output.qd, c) for r, c in zip(s.runs, colors, strict=True)]
+        panels.append(PlotPanel(f"{s.name}: the references' rate q̇", f"{s.name} rate [its unit/s]", rates))
+    return panels
 
 
 def _write_out(job: FilterJob, log: LogSignals, result: PipelineResult,

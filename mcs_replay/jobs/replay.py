@@ -68,6 +68,10 @@ class ReplayJob(Sampling):
     """What counts as a step of a setpoint for the step metrics (``--steps``)."""
     limits: JobLimits = DEFAULT_LIMITS
     """``--force`` and ``--memory-budget``: how big the job may be (:mod:`~.preflight`)."""
+    live: str | None = None
+    """Stream the recording into a viewer too: ``spawn`` (``--spawn``) or a gRPC address (``--connect``)."""
+    plot: Path | None = None
+    """``--plot``: a picture (``.png``, ``.svg``, ``.html``)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -171,17 +175,25 @@ def run_replay_job(job: ReplayJob, *, command_line: Sequence[str] = (),
             _write_table(job.table, rows, grid, comments=comment_lines(record))
             at_stage("write")
             written.append(job.table)
-        if job.rrd is not None:
-            progress.stage(f"writing {job.rrd}")
+        if job.rrd is not None or job.live is not None:
+            progress.stage(f"writing {job.rrd or 'to the viewer'}")
+            rrd_file = _file(job.rrd)
             _write_rrd(job.rrd, plant, batch, named, frame, job.log.name,
-                       properties={RECORD_NAME: record} if record else None)
+                       properties={RECORD_NAME: record} if record else None, live=job.live)
             at_stage("write")
-            written.append(job.rrd)
+            if rrd_file is not None:
+                written.append(rrd_file)
         if job.out is not None:
             progress.stage(f"writing {job.out}")
             _write_mcap(job, sampled, plant, runs, batch, rows, command_line, model, frame_reason)
             at_stage("write")
             written.append(job.out)
+        if job.plot is not None:
+            progress.stage(f"drawing {job.plot}")
+            _write_plot(job.plot, plant, batch, named, frame,
+                        f"replay {job.log.name} ({batch.mode.value} mode)")
+            at_stage("write")
+            written.append(job.plot)
     for p in written:
         progress.info(f"wrote {p}")
     return ReplayReport(batch, setpoints, measured, rows, written, frame, frame_reason)
@@ -261,8 +273,14 @@ def _check_outputs(job: ReplayJob) -> None:
     from ..io.atomic import OutputPath, check_outputs
 
     check_outputs([OutputPath(job.table, "--table", (".csv",), "the metrics table"),
-                   OutputPath(job.rrd, "--rrd", (".rrd",), "the Rerun recording"),
-                   OutputPath(job.out, "-o", (".mcap",), "the augmented log")], [job.log])
+                   OutputPath(_file(job.rrd), "--rrd", (".rrd",), "the Rerun recording"),
+                   OutputPath(job.out, "-o", (".mcap",), "the augmented log"),
+                   OutputPath(job.plot, "--plot", (".png", ".svg", ".html"), "the plot")], [job.log])
+
+
+def _file(rrd: Path | None) -> Path | None:
+    """``--rrd``'s file; None for none or ``-`` (stdout)."""
+    return None if rrd is None or str(rrd) == "-" else rrd
 
 
 def _check_size(job: ReplayJob, probe: Any, rate_hz: float, axes: int, runs: int) -> None:
@@ -273,7 +291,7 @@ def _check_size(job: ReplayJob, probe: Any, rate_hz: float, axes: int, runs: int
     except OSError:
         size = 0
     check_job_size(probe, rate_hz=rate_hz, start_s=job.window.start_s, end_s=job.window.end_s, signals=axes,
-                   generators=runs, runs=runs, outputs=[p for p in (job.table, job.rrd, job.out) if p],
+                   generators=runs, runs=runs, outputs=[p for p in (job.table, _file(job.rrd), job.out) if p],
                    input_bytes=size, limits=job.limits, source=str(job.log))
 
 
@@ -294,8 +312,8 @@ _RUN_COLORS = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (14
                (140, 86, 75), (227, 119, 194), (188, 189, 34), (23, 190, 207)]
 
 
-def _write_rrd(path: Path, plant: Any, batch: SimBatch, named: dict, frame: Frame | None, name: str,
-               properties: dict[str, Any] | None = None) -> None:
+def _write_rrd(path: Path | None, plant: Any, batch: SimBatch, named: dict, frame: Frame | None, name: str,
+               properties: dict[str, Any] | None = None, live: str | None = None) -> None:
     """The plots in the log's frame (beside the recorded signals); the 3-D view in the model's (z up)."""
     from ..io.atomic import atomic_output
     from ..io.rerun_writer import Body3D, Panel, PanelGroup, Series, is_relative_clock, write_recording
@@ -345,10 +363,48 @@ def _write_rrd(path: Path, plant: Any, batch: SimBatch, named: dict, frame: Fram
                                         + ("; rate mode: position not controlled" if rate_mode else "") + ")",
                                         tuple(bd.path for bd in bodies), kind="3d"),))
         groups.insert(len(groups) if rate_mode else 0, view)
+    kw = {"bodies": bodies, "recording_name": f"replay {name} ({batch.mode.value} mode{in_frame})",
+          "properties": properties, "duration": is_relative_clock(int(t[0]) if len(t) else 0), "live": live}
+    file = _file(path)
+    if file is None:  # stdout or a viewer only: streamed, no file to rename
+        write_recording(path, series, groups, **kw)
+        return
+    with atomic_output(file) as tmp:
+        write_recording(tmp, series, groups, **kw)
+
+
+def _write_plot(path: Path, plant: Any, batch: SimBatch, named: dict, frame: Frame | None,
+                title: str) -> None:
+    """Per axis: the setpoint, the recorded state and every run's response, in the log's frame."""
+    from ..io.atomic import atomic_output
+    from ..io.plot_writer import Line, PlotPanel, write_plot
+
+    batch = batch_in_frame(batch, frame)
+    t0 = int(batch.t_ns[0]) if len(batch.t_ns) else 0
+    t = (np.asarray(batch.t_ns) - t0) / 1e9
+    panels = []
+    for axis, pair in named.items():
+        sp = pair.setpoint
+        lines = [Line("setpoint", (np.asarray(sp.t_ns) - t0) / 1e9, sp.values, (150, 150, 150), step=True)]
+        if pair.measured is not None:
+            m = pair.measured
+            lines.append(Line("recorded", (np.asarray(m.t_ns) - t0) / 1e9, m.values, (230, 170, 0),
+                              dashed=True))
+        for b, run in enumerate(batch.runs):
+            lines.append(Line(run.label, t, batch.run(b)[plant.response(axis)],
+                              _RUN_COLORS[b % len(_RUN_COLORS)]))
+        where = f", {frame.value} frame" if frame is not None else ""
+        panels.append(PlotPanel(f"{axis}: setpoint, recorded and simulated ({batch.mode.value} mode{where})",
+                                f"{axis} [{_unit(axis)}]", lines))
     with atomic_output(path) as tmp:
-        write_recording(tmp, series, groups, bodies=bodies,
-                        recording_name=f"replay {name} ({batch.mode.value} mode{in_frame})",
-                        properties=properties, duration=is_relative_clock(int(t[0]) if len(t) else 0))
+        write_plot(tmp, panels, title=title, suffix=path.suffix)
+
+
+def _unit(axis: str) -> str:
+    """The unit of a plant axis: rad for angles, rad/s for rates, m for positions."""
+    if axis.endswith("_rate"):
+        return "rad/s"
+    return "m" if axis in ("x", "y", "z") else "rad"
 
 
 def _quaternion_xyzw(roll: np.ndarray, pitch: np.ndarray, yaw: np.ndarray) -> np.ndarray:
