@@ -102,8 +102,9 @@ documentation, written once.
         "header stamp (ROS header.stamp, protobuf timestamp)."})
     recover: bool = field(default=False, metadata={
         "flags": ("--recover",),
-        "help": "MCAP, ULog and ROS bags: if the log is damaged (truncated, corrupt), process the intact "
-        "part -- every message before the damage -- and say what was lost, instead of stopping."})
+        "help": "MCAP, ULog, ROS bags and CSV (a last row cut short): if the log is damaged (truncated, "
+        "corrupt), process the intact part -- every message before the damage -- and say what was lost, "
+        "instead of stopping; every output records it (mcs_replay.recovery)."})
     skip_bad: bool = field(default=False, metadata={
         "flags": ("--skip-bad",), "help": "Drop non-finite samples (NaN, inf, empty cells, JSON null) and "
         "count them, instead of stopping at the first."})
