@@ -5,8 +5,10 @@ A synthetic CSV (20 s at 100 Hz, three setpoint columns) is filtered at ``--rate
 TICKS ticks, in a fresh process, with S signals and G generators ((1, 1), (1, 3), (3, 1)) and each output
 (-o .csv, -o .mcap, --rrd), and once at 1/50 of that rate for the interpreter and imports. Printed, per
 output: the peak RSS that grows with the ticks, split as ``ticks * (A + S * B_s + S * G * B_sg)``
-bytes, and the file's size split the same way. The figures in
-:mod:`mcs_replay.jobs.preflight` (``MEMORY_BYTES_PER_*``, ``*_BYTES_PER_*``) are these, rounded up.
+bytes, and the file's size split the same way. Then ``replay`` of the helicopter sample at 1 kHz and
+20 kHz with 1 and 3 runs and each output (--table, --rrd, -o .mcap): bytes per tick, and per tick and
+run. The figures in :mod:`mcs_replay.jobs.preflight` (``MEMORY_BYTES_PER_*``, ``OUTPUT_BYTES_PER_TICK``)
+are these, rounded up.
 """
 
 from __future__ import annotations
@@ -79,5 +81,29 @@ def main() -> None:
                   " (measured:", ", ".join(f"S={s} G={g}: {v:.0f}" for (s, g), v in size.items()) + ")")
 
 
+def replay_part() -> None:
+    """Peak RSS growth per tick of replay (helicopter sample, 12.245 s), with 1 and 3 runs."""
+    log = Path(__file__).resolve().parents[2] / "samples" / "helicopter_telemetry.csv"
+    with tempfile.TemporaryDirectory() as d:
+        for flag, suffix in (("--table", ".csv"), ("--rrd", ".rrd"), ("-o", ".mcap")):
+            per: dict[int, float] = {}
+            for runs in (("mcs",), ("mcs", "fd", "bd")):
+                peaks = []
+                for rate in (1000, 20000):
+                    cmd = [sys.executable, "-m", "mcs_replay", "replay", str(log), "-s", "setpoint", "-m",
+                           "angle", "--plant", "helicopter", "--rate", str(rate), "-q", flag,
+                           str(Path(d) / f"out{suffix}")]
+                    for r in runs:
+                        cmd += ["--run", r]
+                    proc = subprocess.run([sys.executable, "-c", PEAK, *cmd], capture_output=True, text=True,
+                                          check=True)
+                    peaks.append(int(proc.stdout.split()[-1]))
+                per[len(runs)] = (peaks[1] - peaks[0]) / ((20000 - 1000) * 12.245)
+            b_run = (per[3] - per[1]) / 2
+            print(f"replay {flag} {suffix}: bytes per tick {per[1] - b_run:.0f} + {b_run:.0f} per run "
+                  f"(measured: 1 run {per[1]:.0f}, 3 runs {per[3]:.0f})")
+
+
 if __name__ == "__main__":
     main()
+    replay_part()
