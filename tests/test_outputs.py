@@ -24,8 +24,7 @@ from mcs_replay.io.atomic import OutputPath, atomic_output, check_outputs, outpu
 from mcs_replay.io.probe import probe_log
 from mcs_replay.jobs.preflight import (
     MEMORY_BYTES_PER_TICK,
-    MEMORY_BYTES_PER_TICK_GENERATOR,
-    MEMORY_BYTES_PER_TICK_SIGNAL,
+    MEMORY_BYTES_PER_TICK_RUN,
     JobLimits,
     check_job_size,
     estimate_job,
@@ -226,8 +225,11 @@ def test_probe_known_answers(tmp_path):
 
 def test_estimate_known_answers():
     size = estimate_job(1000, 2, 3, [Path("o.csv"), Path("o.rrd")])
-    per_tick = MEMORY_BYTES_PER_TICK + 2 * MEMORY_BYTES_PER_TICK_SIGNAL + 6 * MEMORY_BYTES_PER_TICK_GENERATOR
-    assert size.memory_bytes == 1000 * per_tick
+    a, bs, bsg = MEMORY_BYTES_PER_TICK[".rrd"]  # the larger of the two outputs' figures
+    assert size.memory_bytes == 1000 * (a + 2 * bs + 6 * bsg)
+    a, bs, bsg = MEMORY_BYTES_PER_TICK[".mcap"]
+    assert estimate_job(100, 1, 2, [Path("o.mcap")], runs=2).memory_bytes == 100 * (
+        a + bs + 2 * bsg + 2 * MEMORY_BYTES_PER_TICK_RUN)
     assert size.output_bytes == {"o.csv": 1000 * (28 + 2 * 20 + 6 * 33), "o.rrd": 1000 * 6 * 48}
     assert estimate_job(10, 1, 1, [Path("o.mcap")], input_bytes=500).output_bytes["o.mcap"] == 10 * 34 + 500
     assert parse_bytes("4G") == 4 << 30 and parse_bytes("512M") == 512 << 20 and parse_bytes("1000") == 1000

@@ -31,9 +31,7 @@ __all__ = [
     "DEFAULT_LIMITS",
     "DEFAULT_MEMORY_BUDGET",
     "MEMORY_BYTES_PER_TICK",
-    "MEMORY_BYTES_PER_TICK_GENERATOR",
     "MEMORY_BYTES_PER_TICK_RUN",
-    "MEMORY_BYTES_PER_TICK_SIGNAL",
     "OUTPUT_BYTES_PER_TICK",
     "RATE_LIMIT_FACTOR",
     "JobLimits",
@@ -43,14 +41,13 @@ __all__ = [
     "parse_bytes",
 ]
 
-MEMORY_BYTES_PER_TICK = 256
-"""Peak memory per tick whatever the signals (the grid, time texts, writer buffers); bench_job_size.py:
-210 (-o .csv), 85 (.mcap), 247 (--rrd) bytes."""
-MEMORY_BYTES_PER_TICK_SIGNAL = 24
-"""Peak memory per tick and signal (its held value); bench_job_size.py: 24 (.csv), 10, 19."""
-MEMORY_BYTES_PER_TICK_GENERATOR = 100
-"""Peak memory per tick, signal and generator (q, qd, qdd and their encoding); bench_job_size.py: 44 (.csv),
-20 (.mcap), 97 (--rrd) bytes."""
+MEMORY_BYTES_PER_TICK: dict[str, tuple[int, int, int]] = {
+    ".csv": (216, 24, 48), ".mcap": (88, 12, 24), ".rrd": (256, 24, 100),
+}
+"""Peak memory per tick by output suffix, as (A, B_s, B_sg) of ``A + S * B_s + S * G * B_sg`` (S signals, G
+generators: the grid and time texts, each held signal, each generator's q, qd, qdd and their encoding);
+bench_job_size.py: -o .csv 210, 24, 44; -o .mcap 85, 10, 20; --rrd 247, 19, 97 bytes (rounded up). A job
+takes the largest of its outputs'; other outputs (a table, a plot, a viewer) count as ``.rrd``."""
 MEMORY_BYTES_PER_TICK_RUN = 160
 """Peak memory per tick, closed-loop run and axis (the plant's state, commands, scores); bench_job_size.py's
 replay part (helicopter, 1 and 3 runs): about 50 (--table), 100 (-o .mcap), 115 (--rrd) bytes, rounded up
@@ -147,7 +144,8 @@ def estimate_job(ticks: int, signals: int, generators: int, outputs: Sequence[Pa
     generators : int
         Reference generators per signal (closed loop: one per run).
     outputs : sequence of Path
-        The outputs (their suffix picks the figures of :data:`OUTPUT_BYTES_PER_TICK`).
+        The outputs (their suffixes pick the figures of :data:`MEMORY_BYTES_PER_TICK` and
+        :data:`OUTPUT_BYTES_PER_TICK`).
     runs : int
         Closed-loop runs (0: open loop).
     input_bytes : int
@@ -158,8 +156,9 @@ def estimate_job(ticks: int, signals: int, generators: int, outputs: Sequence[Pa
     JobSize
         The estimate.
     """
-    per_tick = (MEMORY_BYTES_PER_TICK + signals * MEMORY_BYTES_PER_TICK_SIGNAL
-                + signals * generators * MEMORY_BYTES_PER_TICK_GENERATOR
+    figures = [MEMORY_BYTES_PER_TICK.get(Path(p).suffix.lower(), MEMORY_BYTES_PER_TICK[".rrd"])
+               for p in outputs] or [MEMORY_BYTES_PER_TICK[".rrd"]]
+    per_tick = (max(a + signals * bs + signals * generators * bsg for a, bs, bsg in figures)
                 + runs * signals * MEMORY_BYTES_PER_TICK_RUN)
     out: dict[str, int] = {}
     for p in outputs:
