@@ -73,7 +73,7 @@ PlotOpt = Annotated[Path | None, typer.Option(
     help="A picture of the run, for those who do not open a viewer: the setpoints, the measured state and "
     "every generator or run, against time (matplotlib: pip install 'mcs-replay[plot]').")]
 SpawnOpt = Annotated[bool, typer.Option(
-    "--spawn", help="Start a Rerun viewer and stream the recording into it (as Rerun's examples' --spawn).")]
+    "--spawn", show_default="off: no viewer started", help="Start a Rerun viewer and stream the recording into it (as Rerun's examples' --spawn).")]
 ConnectOpt = Annotated[str | None, typer.Option(
     "--connect", metavar="[ADDR]", show_default="not streamed",
     help="Stream the recording into a running Rerun viewer at ADDR (default, with no ADDR: "
