@@ -73,7 +73,8 @@ PlotOpt = Annotated[Path | None, typer.Option(
     help="A picture of the run, for those who do not open a viewer: the setpoints, the measured state and "
     "every generator or run, against time (matplotlib: pip install 'mcs-replay[plot]').")]
 SpawnOpt = Annotated[bool, typer.Option(
-    "--spawn", show_default="off: no viewer started", help="Start a Rerun viewer and stream the recording into it (as Rerun's examples' --spawn).")]
+    "--spawn", show_default="off: no viewer started",
+    help="Start a Rerun viewer and stream the recording into it (as Rerun's examples' --spawn).")]
 ConnectOpt = Annotated[str | None, typer.Option(
     "--connect", metavar="[ADDR]", show_default="not streamed",
     help="Stream the recording into a running Rerun viewer at ADDR (default, with no ADDR: "
@@ -284,7 +285,9 @@ LogsArg = Annotated[list[Path], typer.Argument(
 QuietOpt = Annotated[bool, typer.Option("--quiet", "-q", help="No progress on stderr.")]
 
 
-PlantOpt = Annotated[str, typer.Option("--plant", help="helicopter or quadrotor.")]
+PlantOpt = Annotated[str, typer.Option(
+    "--plant",
+    help="helicopter, quadrotor, or quadrotor-rate (your multicopter's rate loop: --plant-params from fit).")]
 SetpointModeOpt = Annotated[str | None, typer.Option(
     "--mode", metavar="position|attitude|rate", show_default="position",
     help="Quadrotor: position (setpoints x, y, z, yaw), attitude (roll, pitch, yaw, z) or rate (roll_rate, "

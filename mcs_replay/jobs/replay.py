@@ -123,7 +123,8 @@ def run_replay_job(job: ReplayJob, *, command_line: Sequence[str] = (),
     plant = get_plant(job.plant)
     setpoint_mode, axes = plant.resolve_mode(job.setpoint_mode)
     params = apply_kinematics(plant, load_plant_params(plant, job.plant_params), job.kinematics)
-    resolve_frame(job.frame, axes, "", (), plant.name)  # a --frame the plant has none for fails early
+    frame_axes = plant.frame_axes(setpoint_mode)  # none for a plant in the log's own frame
+    resolve_frame(job.frame, frame_axes, "", (), plant.name)  # a --frame the plant has none for fails early
     runs = build_runs(plant, job.runs)
     from .._hooks import at_stage
     from ..io.probe import probe_log, probe_signals
@@ -142,7 +143,7 @@ def run_replay_job(job: ReplayJob, *, command_line: Sequence[str] = (),
     sampled = sample_log(job.log, job.setpoints, job.measured, read=job.read, window=job.window, plant=plant,
                          setpoint_mode=setpoint_mode, note=progress.info, signals=signals)
     log, grid, named = sampled.log, sampled.grid, sampled.pairs
-    frame, frame_reason = resolve_frame(job.frame, axes, log.format.value,
+    frame, frame_reason = resolve_frame(job.frame, frame_axes, log.format.value,
                                         [s.selector for s in (*job.setpoints, *job.measured)], plant.name)
     setpoints = to_model(sampled.setpoints, frame) if frame is not None else dict(sampled.setpoints)
     measured = to_model(sampled.measured, frame) if frame is not None else dict(sampled.measured)
@@ -164,6 +165,9 @@ def run_replay_job(job: ReplayJob, *, command_line: Sequence[str] = (),
     t_s = (grid.t_ns - grid.t_ns[0]) / 1e9
     rows = score_batch(batch, plant, setpoints, measured, t_s, detection=job.step_detection)
     model = model_fields(batch, setpoint_mode, frame)
+    if job.plant_params is not None and plant.params_note is not None:  # the twin: which, and how good
+        model["plant_params"] = plant.params_note(job.plant_params)
+        progress.info(model["plant_params"])
     rows = [{**r, **model} for r in rows]
     from ..io.atomic import output_set
     from ..io.recovery import RECORD_NAME, comment_lines, recovery_record
