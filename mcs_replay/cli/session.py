@@ -84,11 +84,12 @@ def _declared_keys() -> list[Key]:
     """The keys of the options declared by :class:`~mcs_replay.ticks.Window` and
     :class:`~mcs_replay.io.ReadOptions`: each the field's long flag, its kind the field's type."""
     from ..io import ReadOptions
+    from ..jobs.preflight import JobLimits
     from ..ticks import Window
 
     kinds = {str: Kind.STR, float: Kind.FLOAT, int: Kind.INT, bool: Kind.BOOL, Path: Kind.PATH}
     keys = []
-    for cls in (Window, ReadOptions):
+    for cls in (Window, ReadOptions, JobLimits):
         hints = get_type_hints(cls)
         for f in fields(cls):
             t = next(a for a in (get_args(hints[f.name]) or (hints[f.name],)) if a is not type(None))
@@ -130,6 +131,9 @@ KEYS: dict[str, Key] = {k.name: k for k in (
     Key("holdout", Kind.FLOAT, "fit --plant quadrotor-rate: the last part of the flown time held out"),
     Key("out", Kind.PATH, "the output file (-o)"),
     Key("rrd", Kind.PATH, "a Rerun recording to write"),
+    Key("spawn", Kind.BOOL, "filter/replay: start a Rerun viewer and stream into it"),
+    Key("connect", Kind.STR, "filter/replay: stream into the Rerun viewer at this address"),
+    Key("plot", Kind.PATH, "filter/replay: a picture to draw (.png, .svg, .html)"),
     Key("table", Kind.PATH, "a metrics table to write"),
     Key("summary", Kind.PATH, "sweep: a summary table to write"),
     Key("pareto", Kind.STR, "sweep: the Pareto front's two metrics, X,Y (a lag, a roughness)"),

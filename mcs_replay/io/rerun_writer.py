@@ -1,7 +1,9 @@
 """Write a pipeline's signals and generator outputs to a Rerun recording (.rrd) with a ready-made layout.
 
 The recording has one timeline, ``log_time`` (timestamps: integer nanoseconds on
-the log's clock), and these entities per signal ``<signal>``:
+the log's clock; for a log whose clock is relative -- a CSV from 0 s, a ULog's time since boot:
+before :data:`RELATIVE_BEFORE_NS` -- durations on that clock, so that the viewer shows ``+12.5 s``
+rather than a date in 1970), and these entities per signal ``<signal>``:
 
 - ``<signal>/setpoint``: the raw setpoint samples, as logged (drawn as a zero-order hold);
 - ``<signal>/measured``: the raw measured samples, if the log has them;
@@ -35,10 +37,14 @@ if TYPE_CHECKING:
 
 __all__ = [
     "CLIP_RATIO",
+    "DEFAULT_CONNECT",
     "FILTER_COLORS",
     "MEASURED_COLOR",
+    "RELATIVE_BEFORE_NS",
     "SETPOINT_COLOR",
+    "SPAWN",
     "SPIKE_RATIO",
+    "STDOUT",
     "SUSTAIN",
     "TIMELINE",
     "Body3D",
@@ -48,6 +54,7 @@ __all__ = [
     "Series",
     "build_blueprint",
     "entity_path",
+    "is_relative_clock",
     "robust_range",
     "send_series",
     "signal_panels",
@@ -57,6 +64,36 @@ __all__ = [
 
 TIMELINE = "log_time"
 """The timeline of every recording: timestamps on the log's clock (a :class:`Series` may use its own)."""
+
+STDOUT = "-"
+"""``--rrd -``: the recording goes to stdout."""
+SPAWN = "spawn"
+"""``live`` of ``--spawn``: start a viewer and stream into it."""
+DEFAULT_CONNECT = "rerun+http://127.0.0.1:9876/proxy"
+"""Where ``--connect`` streams without an address: Rerun's default viewer."""
+
+RELATIVE_BEFORE_NS = 315_532_800_000_000_000
+"""1980-01-01 in ns since the Unix epoch: a log that starts before is on a relative clock (no wall-clock
+log is that old), and its recording's timeline is a duration."""
+
+
+def is_relative_clock(start_ns: int) -> bool:
+    """Whether a log starting at ``start_ns`` (ns on its clock) is on a relative clock.
+
+    Parameters
+    ----------
+    start_ns : int
+        The log's first time, ns.
+    """
+    return int(start_ns) < RELATIVE_BEFORE_NS
+
+
+def _time_column(name: str, t_ns: np.ndarray, duration: bool) -> Any:
+    import rerun as rr
+
+    if duration:
+        return rr.TimeColumn(name, duration=np.asarray(t_ns, dtype=np.int64).astype("timedelta64[ns]"))
+    return rr.TimeColumn(name, timestamp=np.asarray(t_ns, dtype=np.int64).astype("datetime64[ns]"))
 
 Color = tuple[int, int, int]
 
@@ -504,7 +541,7 @@ def build_blueprint(groups: Sequence[PanelGroup], *, timeline: str = TIMELINE) -
     )
 
 
-def send_series(rec: rr.RecordingStream, s: Series, out_path: Path) -> None:
+def send_series(rec: rr.RecordingStream, s: Series, out_path: Path, *, duration: bool = False) -> None:
     """Log one series's style (static) and its samples (one column-wise send) to a recording.
 
     Parameters
@@ -515,6 +552,8 @@ def send_series(rec: rr.RecordingStream, s: Series, out_path: Path) -> None:
         The series.
     out_path : Path
         The recording's file, for the error message.
+    duration : bool
+        Send ``log_time`` as durations (a relative clock, :func:`is_relative_clock`), not timestamps.
 
     Raises
     ------
@@ -539,7 +578,7 @@ def send_series(rec: rr.RecordingStream, s: Series, out_path: Path) -> None:
     if not v.size:
         return
     if s.timeline == TIMELINE:
-        index = rr.TimeColumn(TIMELINE, timestamp=t.astype("datetime64[ns]"))
+        index = _time_column(TIMELINE, t, duration)
     else:
         index = rr.TimeColumn(s.timeline, sequence=t)
         v = np.where(np.isfinite(v), v, np.nan)
@@ -547,7 +586,7 @@ def send_series(rec: rr.RecordingStream, s: Series, out_path: Path) -> None:
 
 
 
-def _send_body(rec: rr.RecordingStream, b: Body3D, out_path: Path) -> None:
+def _send_body(rec: rr.RecordingStream, b: Body3D, out_path: Path, duration: bool = False) -> None:
     """Log a body: its whole trajectory (static), a cross for its arms, and its pose per tick."""
     import rerun as rr
 
@@ -569,21 +608,24 @@ def _send_body(rec: rr.RecordingStream, b: Body3D, out_path: Path) -> None:
     rec.log(f"{b.path}/body/frame", rr.Boxes3D(half_sizes=[[a, a / 8, a / 20], [a / 8, a, a / 20]],
                                                colors=[b.color, b.color], labels=[b.name, ""],
                                                fill_mode="Solid"), static=True)
-    index = rr.TimeColumn(TIMELINE, timestamp=t.astype("datetime64[ns]"))
+    index = _time_column(TIMELINE, t, duration)
     rec.send_columns(f"{b.path}/body", indexes=[index],
                      columns=rr.Transform3D.columns(translation=pos, quaternion=quat))
 
 
-def write_recording(out_path: Path, series: Sequence[Series], groups: Sequence[PanelGroup], *,
+def write_recording(out_path: Path | None, series: Sequence[Series], groups: Sequence[PanelGroup], *,
                     app_id: str = "mcs-replay", recording_name: str | None = None,
                     bodies: Sequence[Body3D] = (), texts: Mapping[str, str] | None = None,
-                    timeline: str = TIMELINE, scatters: Sequence[Scatter] = ()) -> None:
+                    timeline: str = TIMELINE, scatters: Sequence[Scatter] = (),
+                    properties: Mapping[str, Mapping[str, str]] | None = None,
+                    duration: bool = False, live: str | None = None) -> None:
     """Write series and a blueprint made of panel groups to an .rrd file.
 
     Parameters
     ----------
-    out_path : Path
-        The file to write (replaced if it exists).
+    out_path : Path or None
+        The file to write (replaced if it exists); ``-`` (:data:`STDOUT`): stream to stdout (for
+        ``| rerun -``); None: no file (``live`` only).
     series : sequence of Series
         Every series to log; each panel's paths should be among theirs.
     groups : sequence of PanelGroup
@@ -600,6 +642,15 @@ def write_recording(out_path: Path, series: Sequence[Series], groups: Sequence[P
         The timeline the viewer starts on.
     scatters : sequence of Scatter
         Scatters for ``"scatter"`` panels (logged statically).
+    properties : mapping, optional
+        Recording properties: name -> (key -> text), each sent with ``send_property`` (shown in the
+        viewer's recording panel), e.g. the recovery record ``mcs_replay.recovery``
+        (:mod:`mcs_replay.io.recovery`).
+    duration : bool
+        ``log_time`` as durations (a log on a relative clock: :func:`is_relative_clock`).
+    live : str, optional
+        Stream to a viewer too: :data:`SPAWN` starts one (``--spawn``), else the gRPC address of a
+        running one (``--connect``, e.g. :data:`DEFAULT_CONNECT`).
 
     Raises
     ------
@@ -610,34 +661,57 @@ def write_recording(out_path: Path, series: Sequence[Series], groups: Sequence[P
 
     if not groups:
         raise OutputError("nothing to write: no panel", source=str(out_path))
+    to_stdout = out_path is not None and str(out_path) == STDOUT
+    if to_stdout and live is not None:
+        raise OutputError("--rrd - streams to stdout: give --spawn/--connect without it, or --rrd FILE",
+                          source=STDOUT)
+    if out_path is None and live is None:
+        raise OutputError("nothing to write: no file and no viewer")
+    where = str(out_path) if out_path is not None else str(live)
+    blueprint = build_blueprint(groups, timeline=timeline)
     rec = rr.RecordingStream(app_id, send_properties=True)
     try:
         try:
-            rec.save(str(out_path), default_blueprint=build_blueprint(groups, timeline=timeline))
-        except (OSError, RuntimeError) as e:  # rerun's "Failed to create file: ..."
-            raise OutputError(f"cannot write the Rerun recording: {e}", source=str(out_path)) from None
+            if to_stdout:
+                rec.stdout(default_blueprint=blueprint)  # for `| rerun -`
+            elif live is None:
+                rec.save(str(out_path), default_blueprint=blueprint)
+            else:
+                sinks: list[Any] = [rr.FileSink(str(out_path))] if out_path is not None else []
+                if live == SPAWN:  # a viewer of its own, as Rerun's examples' --spawn
+                    rec.spawn(connect=False)
+                    sinks.append(rr.GrpcSink())
+                else:
+                    sinks.append(rr.GrpcSink(live))
+                rec.set_sinks(*sinks, default_blueprint=blueprint)
+        except (OSError, RuntimeError, ValueError) as e:  # rerun's "Failed to create file: ..."
+            raise OutputError(f"cannot write the Rerun recording: {e}", source=where) from None
         if recording_name:
             rec.send_recording_name(recording_name)
+        for name, values in (properties or {}).items():
+            rec.send_property(name, rr.AnyValues(**{k: str(v) for k, v in values.items()}))
         for path, text in (texts or {}).items():
             rec.log(path, rr.TextDocument(text), static=True)
         for s in series:
-            send_series(rec, s, out_path)
+            send_series(rec, s, Path(where), duration=duration)
         for b in bodies:
-            _send_body(rec, b, out_path)
+            _send_body(rec, b, Path(where), duration)
         for sc in scatters:
-            _send_scatter(rec, sc, out_path)
+            _send_scatter(rec, sc, Path(where))
         try:
             rec.flush()
         except (OSError, RuntimeError) as e:
-            raise OutputError(f"cannot write the Rerun recording: {e}", source=str(out_path)) from None
+            raise OutputError(f"cannot write the Rerun recording: {e}", source=where) from None
     finally:
         rec.disconnect()
-    if not Path(out_path).is_file():
+    if out_path is not None and not to_stdout and not Path(out_path).is_file():
         raise OutputError("the Rerun recording was not written", source=str(out_path))
 
 
-def write_rrd(out_path: Path, result: PipelineResult, *, app_id: str = "mcs-replay",
-              recording_name: str | None = None) -> None:
+def write_rrd(out_path: Path | None, result: PipelineResult, *, app_id: str = "mcs-replay",
+              recording_name: str | None = None,
+              properties: Mapping[str, Mapping[str, str]] | None = None,
+              duration: bool | None = None, live: str | None = None) -> None:
     """Write every signal's raw setpoint, measured state and generator outputs to an .rrd file.
 
     The recording opens on one column of three panels per signal (position:
@@ -652,14 +726,21 @@ def write_rrd(out_path: Path, result: PipelineResult, *, app_id: str = "mcs-repl
 
     Parameters
     ----------
-    out_path : Path
-        The file to write (replaced if it exists).
+    out_path : Path or None
+        The file to write (replaced if it exists); ``-``: stdout; None: no file (``live`` only).
     result : PipelineResult
         The pipeline's grid and per-signal results.
     app_id : str
         The Rerun application id.
     recording_name : str, optional
         The name the viewer shows for the recording.
+    properties : mapping, optional
+        Recording properties (:func:`write_recording`).
+    duration : bool, optional
+        ``log_time`` as durations; None: when the grid's origin is on a relative clock
+        (:func:`is_relative_clock`).
+    live : str, optional
+        Stream to a viewer too (:func:`write_recording`).
 
     Raises
     ------
@@ -674,7 +755,10 @@ def write_rrd(out_path: Path, result: PipelineResult, *, app_id: str = "mcs-repl
         s, g = signal_panels(sig, result.grid.t_ns)
         series.extend(s)
         groups.append(g)
-    write_recording(out_path, series, groups, app_id=app_id, recording_name=recording_name)
+    if duration is None:
+        duration = is_relative_clock(result.grid.origin_ns)
+    write_recording(out_path, series, groups, app_id=app_id, recording_name=recording_name,
+                    properties=properties, duration=duration, live=live)
 
 
 _TWIN_COLORS: dict[str, Color] = {"setpoint": (150, 150, 150), "recorded rate": (31, 119, 180),
@@ -717,4 +801,4 @@ def write_twin_rrd(out_path: Path, series: Mapping[str, Mapping[str, tuple[np.nd
             if paths:
                 panels.append(Panel(title=f"{axis} {kind}, {unit} (held-out part)", paths=tuple(paths)))
         groups.append(PanelGroup(name=axis, panels=tuple(panels)))
-    write_recording(out_path, out, groups, recording_name=title)
+    write_recording(out_path, out, groups, recording_name=title, duration=is_relative_clock(start_ns))
