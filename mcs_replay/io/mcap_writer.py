@@ -43,9 +43,9 @@ from __future__ import annotations
 import heapq
 import json
 import struct
-import sys
 import zlib
 from array import array
+from collections import deque
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -83,6 +83,7 @@ _MSG_INDEX_HEAD = struct.Struct("<BQHI")
 _FOOTER_PREFIX = struct.Struct("<BQQQ")
 _TICK_BLOCK = 8192
 _NEVER = 1 << 64
+_IN_FLIGHT = 48  # chunks being compressed (about 1 MiB each) before the writer waits for the oldest
 
 
 def filter_output_schema() -> bytes:
@@ -124,7 +125,7 @@ def new_topic(signal: str, label: str) -> str:
 class _Out:
     """A chunked MCAP data section and summary, written record by record to a binary stream."""
 
-    def __init__(self, f: IO[bytes], *, compression: str, chunk_size: int):
+    def __init__(self, f: IO[bytes], *, compression: str, chunk_size: int, threaded: bool = False):
         from mcap.data_stream import RecordBuilder
 
         self._f = f
@@ -146,9 +147,16 @@ class _Out:
             self._compress = None
         else:
             raise OutputError(f"unknown chunk compression {compression!r} (zstd, lz4 or '')")
-        self._parts: list[bytes] = []
+        self._parts: list[Any] = []
         self._size = 0
+        self._pending: deque[tuple[Any, list[tuple[int, np.ndarray]], int]] = deque()
+        self._pool: Any = None
+        if threaded:  # zstd, lz4 and crc32 release the GIL: a chunk is compressed beside the next one's build
+            from concurrent.futures import ThreadPoolExecutor
+
+            self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="mcap-chunk")
         self._index: dict[int, array] = {}
+        self._bulk: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # (channel, log time, offset) runs
         self.schemas: dict[int, Any] = {}
         self.channels: dict[int, Any] = {}
         self.counts: dict[int, int] = {}
@@ -189,6 +197,50 @@ class _Out:
         if self._size >= self.chunk_size:
             self.finish_chunk()
 
+    def add_records(self, ch: np.ndarray, lt: np.ndarray, data: Any, offs: np.ndarray) -> None:
+        """Add ``n`` whole message records in this order, closing chunks where :meth:`add_message` would.
+
+        Record ``k`` is ``data[offs[k]:offs[k + 1]]`` (``data`` any bytes-like object, kept
+        referenced until its chunk is written), on channel ``ch[k]`` at log time ``lt[k]``
+        (uint64); ``offs`` has shape (n + 1,), int64, strictly increasing.
+        """
+        n = int(ch.shape[0])
+        view = memoryview(data).cast("B")
+        pos = 0
+        while pos < n:
+            base = int(offs[pos])
+            # the first record after which the chunk holds chunk_size bytes or more
+            j = max(pos + 1, int(np.searchsorted(offs, base + self.chunk_size - self._size, side="left")))
+            end = min(j, n)
+            stop = int(offs[end])
+            self._bulk.append((ch[pos:end], lt[pos:end], offs[pos:end] - base + self._size))
+            self._parts.append(view[base:stop])
+            self._size += stop - base
+            if j <= n:
+                self.finish_chunk()
+            pos = end
+
+    def _chunk_entries(self) -> list[tuple[int, np.ndarray]]:
+        """The open chunk's message index: per channel (first-seen order), its (log time, offset) pairs."""
+        if not self._bulk:
+            return [(c, np.frombuffer(idx, dtype=np.uint64).reshape(-1, 2)) for c, idx in self._index.items()]
+        assert not self._index, "a chunk is written either message by message or in bulk"
+        ch = np.concatenate([b[0] for b in self._bulk]).astype(np.int64)
+        lt = np.concatenate([b[1] for b in self._bulk]).astype(np.uint64)
+        off = np.concatenate([b[2] for b in self._bulk]).astype(np.uint64)
+        uniq, first = np.unique(ch, return_index=True)
+        order = np.argsort(ch, kind="stable")
+        lo = np.searchsorted(ch[order], uniq, side="left")
+        hi = np.searchsorted(ch[order], uniq, side="right")
+        entries = []
+        for k in np.argsort(first).tolist():
+            sel = order[lo[k]:hi[k]]
+            pairs = np.empty((sel.shape[0], 2), dtype=np.uint64)
+            pairs[:, 0] = lt[sel]
+            pairs[:, 1] = off[sel]
+            entries.append((int(uniq[k]), pairs))
+        return entries
+
     def add_schema(self, schema: Any) -> None:
         self.schemas.setdefault(schema.id, schema)
         b = self._encode(schema)
@@ -202,17 +254,46 @@ class _Out:
         self._size += len(b)
 
     def finish_chunk(self) -> None:
+        """Close the open chunk; with a compression thread, written once the next one closes (or any
+        other record is written)."""
+        if not self._index and not self._bulk:
+            return  # schemas/channels only: they stay for the next chunk (like mcap's Writer)
+        entries = self._chunk_entries()
+        data = b"".join(self._parts)
+        self._parts = []
+        self._size = 0
+        self._index = {}
+        self._bulk = []
+        if self._pool is None:
+            self._emit(self._pack(data), entries, len(data))
+        else:  # compressed while the next chunks' records are built; written in order
+            self._pending.append((self._pool.submit(self._pack, data), entries, len(data)))
+            if len(self._pending) > _IN_FLIGHT:
+                self.drain(_IN_FLIGHT)
+
+    def _pack(self, data: bytes) -> tuple[int, bytes]:
+        return zlib.crc32(data), (data if self._compress is None else self._compress(data))
+
+    def drain(self, keep: int = 0) -> None:
+        """Write the chunks being compressed, in order, until at most ``keep`` are left."""
+        while len(self._pending) > keep:
+            fut, entries, size = self._pending.popleft()
+            self._emit(fut.result(), entries, size)
+
+    def close(self) -> None:
+        """Stop the compression thread (after :meth:`finish`, or on an error)."""
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+
+    def _emit(self, packed: tuple[int, bytes], entries: list[tuple[int, np.ndarray]], size: int) -> None:
         from mcap.records import ChunkIndex
 
-        if not self._index:
-            return  # schemas/channels only: they stay for the next chunk (like mcap's Writer)
-        data = b"".join(self._parts)
-        crc = zlib.crc32(data)
-        payload = data if self._compress is None else self._compress(data)
+        crc, payload = packed
         t_lo = t_hi = None
         n = 0
-        for ch, idx in self._index.items():
-            times = np.frombuffer(idx, dtype=np.uint64)[0::2]
+        for ch, pairs in entries:
+            times = pairs[:, 0]
             lo, hi = int(times.min()), int(times.max())
             t_lo = lo if t_lo is None or lo < t_lo else t_lo
             t_hi = hi if t_hi is None or hi > t_hi else t_hi
@@ -222,34 +303,30 @@ class _Out:
         comp = self.compression.encode()
         body_len = 8 + 8 + 8 + 4 + 4 + len(comp) + 8 + len(payload)
         start = self._pos
-        self._write(_CHUNK_HEAD.pack(OP_CHUNK, body_len, t_lo, t_hi, len(data), crc)
+        self._write(_CHUNK_HEAD.pack(OP_CHUNK, body_len, t_lo, t_hi, size, crc)
                     + struct.pack("<I", len(comp)) + comp + struct.pack("<Q", len(payload)))
         self._write(payload)
         chunk_length = self._pos - start
         offsets: dict[int, int] = {}
         index_start = self._pos
-        for ch, idx in self._index.items():
-            if sys.byteorder != "little":  # pragma: no cover
-                idx.byteswap()
+        for ch, pairs in entries:
             offsets[ch] = self._pos
-            self._write(_MSG_INDEX_HEAD.pack(OP_MESSAGE_INDEX, 6 + 8 * len(idx), ch, 8 * len(idx))
-                        + idx.tobytes())
+            body = pairs.astype("<u8").tobytes()
+            self._write(_MSG_INDEX_HEAD.pack(OP_MESSAGE_INDEX, 6 + len(body), ch, len(body)) + body)
         self.chunk_indexes.append(ChunkIndex(
             message_start_time=t_lo, message_end_time=t_hi, chunk_start_offset=start,
             chunk_length=chunk_length, message_index_offsets=offsets,
             message_index_length=self._pos - index_start, compression=self.compression,
-            compressed_size=len(payload), uncompressed_size=len(data)))
+            compressed_size=len(payload), uncompressed_size=size))
         self.n_messages += n
         self.t_min = t_lo if self.t_min is None else min(self.t_min, t_lo)
         self.t_max = t_hi if self.t_max is None else max(self.t_max, t_hi)
-        self._parts = []
-        self._size = 0
-        self._index = {}
 
     # top-level records
     def add_attachment(self, att: Any) -> None:
         from mcap.records import AttachmentIndex
 
+        self.drain()
         b = self._encode(att)
         self.attachment_indexes.append(AttachmentIndex(
             offset=self._pos, length=len(b), log_time=att.log_time, create_time=att.create_time,
@@ -259,6 +336,7 @@ class _Out:
     def add_metadata(self, md: Any) -> None:
         from mcap.records import MetadataIndex
 
+        self.drain()
         b = self._encode(md)
         self.metadata_indexes.append(MetadataIndex(offset=self._pos, length=len(b), name=md.name))
         self._write(b)
@@ -269,6 +347,7 @@ class _Out:
         from mcap.records import DataEnd, Footer, Statistics, SummaryOffset
 
         self.finish_chunk()
+        self.drain()
         for rec in self._parts:  # schemas/channels after the last message: written at the top level
             self._write(rec)
         self._parts = []
@@ -448,6 +527,8 @@ def _new_channels(channels: Sequence[AddedChannel], first_id: int, first_schema:
         t = np.asarray(c.t_ns)
         if t.dtype != np.int64 or t.ndim != 1 or (t.size > 1 and np.any(np.diff(t) < 0)):
             raise OutputError("t_ns must be int64 ns of shape (n,), in non-decreasing order", where=where)
+        if t.size and t[0] < 0:
+            raise OutputError(f"t_ns[0] is {int(t[0])} ns: MCAP log times are >= 0", where=where)
         arrays = tuple(np.asarray(a, dtype=np.float64) for a in c.arrays)
         if len(c.fields) != len(arrays) or any(a.shape != t.shape for a in arrays):
             raise OutputError("one array of the ticks' shape per field is needed", where=where)
@@ -546,6 +627,12 @@ def _repr_texts(a: np.ndarray, nullable: bool) -> list[str]:
 def _arrow_records(pa: Any, pc: Any, cid: int, t: np.ndarray, first_seq: int, texts: list,
                    fields: Sequence[str] = ("x", "q", "qd", "qdd")) -> list[bytes]:
     """Whole message records (header + JSON) for ticks ``t``, built by Arrow; one text array per field."""
+    return _arrow_record_array(pa, pc, cid, t, first_seq, texts, fields).to_pylist()
+
+
+def _arrow_record_array(pa: Any, pc: Any, cid: int, t: np.ndarray, first_seq: int, texts: list,
+                        fields: Sequence[str]) -> Any:
+    """:func:`_arrow_records` as one Arrow binary array (no Python object per message)."""
     pieces: list[Any] = []
     for i, (name, text) in enumerate(zip(fields, texts, strict=True)):
         pieces += [("{" if i == 0 else ",") + json.dumps(name) + ":", text]
@@ -559,7 +646,52 @@ def _arrow_records(pa: Any, pc: Any, cid: int, t: np.ndarray, first_seq: int, te
     head["log"] = t
     head["pub"] = t
     heads = pa.FixedSizeBinaryArray.from_buffers(pa.binary(31), t.shape[0], [None, pa.py_buffer(head)])
-    return pc.binary_join_element_wise(pc.cast(heads, pa.binary()), payload, b"").to_pylist()
+    return pc.binary_join_element_wise(pc.cast(heads, pa.binary()), payload, b"")
+
+
+def _run_text(pa: Any, pc: Any, a: np.ndarray, nullable: bool) -> Any:
+    """:func:`_arrow_text` of ``a``, each run of bit-identical values formatted once.
+
+    Held setpoints, flags and saturated commands repeat for long runs; the text
+    of a value depends on its bits only, so formatting a run's first value and
+    repeating its text gives the same strings.
+    """
+    n = a.shape[0]
+    if n < 2:
+        return _arrow_text(pa, pc, a, nullable)
+    bits = a.view(np.uint64)
+    new = np.empty(n, dtype=bool)
+    new[0] = True
+    np.not_equal(bits[1:], bits[:-1], out=new[1:])
+    starts = np.flatnonzero(new)
+    if starts.shape[0] > n // 2:  # few repeats: not worth the take
+        return _arrow_text(pa, pc, a, nullable)
+    text = _arrow_text(pa, pc, a[starts], nullable)
+    return text.take(pa.array(np.cumsum(new, dtype=np.int64) - 1))
+
+
+def _bulk_record_array(pa: Any, pc: Any, cid: int, t: np.ndarray, first_seq: int, texts: list,
+                       fields: Sequence[str]) -> Any:
+    """The records of :func:`_arrow_record_array` (the same bytes) in one join: header and JSON together."""
+    n = t.shape[0]
+    keys = [("{" if i == 0 else ",") + json.dumps(name) + ":" for i, name in enumerate(fields)]
+    length = np.full(n, 22 + sum(len(k.encode()) for k in keys) + 1, dtype=np.uint64)
+    for text in texts:
+        length += pc.binary_length(text).to_numpy(zero_copy_only=False).astype(np.uint64)
+    head = np.empty(n, _MSG_HEAD_DTYPE)
+    head["op"] = OP_MESSAGE
+    head["len"] = length
+    head["ch"] = cid
+    head["seq"] = np.arange(first_seq, first_seq + n, dtype=np.uint64) & 0xFFFFFFFF
+    head["log"] = t
+    head["pub"] = t
+    heads = pc.cast(pa.FixedSizeBinaryArray.from_buffers(pa.binary(31), n, [None, pa.py_buffer(head)]),
+                    pa.binary())
+    pieces: list[Any] = [heads]
+    for key, text in zip(keys, texts, strict=True):
+        pieces += [pa.scalar(key.encode(), pa.binary()), text.cast(pa.binary())]
+    pieces.append(pa.scalar(b"}", pa.binary()))
+    return pc.binary_join_element_wise(*pieces, pa.scalar(b"", pa.binary()))
 
 
 def _tick_blocks(t_ns: np.ndarray, channels: Sequence[_NewChannel], *, use_arrow: bool = True
@@ -671,6 +803,204 @@ class _Ticks:
 
 
 # ---------------------------------------------------------------------------------------------
+# the bulk path: the same records in the same order, built and framed from arrays
+
+_BULK_TICKS = 32768  # ticks of one feed built at a time (8 channels: about 25 MB of records)
+_BULK_INPUT = 8192  # input messages gathered before they are merged with the ticks
+
+
+class _Records:
+    """Whole message records in output order: record ``k`` is ``data[offs[k]:offs[k + 1]]``."""
+
+    __slots__ = ("ch", "data", "lt", "offs")
+
+    def __init__(self, ch: np.ndarray, lt: np.ndarray, data: Any, offs: np.ndarray):
+        self.ch = ch  # (n,) int64 channel ids
+        self.lt = lt  # (n,) uint64 log times, ns
+        self.data = data  # bytes-like
+        self.offs = offs  # (n + 1,) int64
+
+    @classmethod
+    def from_arrow(cls, ch: np.ndarray, lt: np.ndarray, arr: Any) -> _Records:
+        buffers = arr.buffers()
+        offs = np.frombuffer(buffers[1], dtype=np.int32)[arr.offset:arr.offset + len(arr) + 1]
+        return cls(ch, lt, buffers[2], offs.astype(np.int64))
+
+    def arrow(self, pa: Any) -> Any:
+        """The records as one Arrow binary array (for :func:`_interleave`)."""
+        n = self.ch.shape[0]
+        base = int(self.offs[0])
+        offs = (self.offs - base).astype(np.int32)
+        data = memoryview(self.data).cast("B")[base:int(self.offs[n])]
+        return pa.Array.from_buffers(pa.binary(), n, [None, pa.py_buffer(offs), pa.py_buffer(data)])
+
+    def __len__(self) -> int:
+        return int(self.ch.shape[0])
+
+
+def _interleave(pa: Any, parts: Sequence[_Records], order: np.ndarray) -> _Records:
+    """The records of ``parts`` (concatenated) in ``order`` (indices into the concatenation)."""
+    arr = pa.concat_arrays([p.arrow(pa) for p in parts]).take(pa.array(order))
+    ch = np.concatenate([p.ch for p in parts])[order]
+    lt = np.concatenate([p.lt for p in parts])[order]
+    return _Records.from_arrow(ch, lt, arr)
+
+
+class _BulkFeed:
+    """The tick messages of channels on the same ticks, built a range of ticks at a time."""
+
+    def __init__(self, t_ns: np.ndarray, channels: Sequence[_NewChannel], arrow: Any):
+        self.t = t_ns.astype(np.uint64)
+        self.channels = channels
+        self.i = 0  # the first tick not yet handed over
+        self._pa, self._pc = arrow
+
+    @property
+    def next_t(self) -> int:
+        return int(self.t[self.i]) if self.i < self.t.shape[0] else _NEVER
+
+    def end_before(self, limit: int | None) -> int:
+        """The index after the last tick earlier than ``limit`` ns (None: every tick)."""
+        n = self.t.shape[0]
+        return n if limit is None else int(np.searchsorted(self.t, np.uint64(limit), side="left"))
+
+    def take(self, j: int) -> _Records:
+        """The records of ticks ``i .. j - 1``: tick by tick, each tick's channels in order."""
+        pa, pc = self._pa, self._pc
+        lo, hi = self.i, j
+        self.i = j
+        t = self.t[lo:hi]
+        m = hi - lo
+        cache: dict[tuple[int, bool], Any] = {}
+        per = []
+        for c in self.channels:
+            texts = []
+            for a in c.arrays:
+                key = (id(a), c.nullable)
+                if key not in cache:
+                    cache[key] = _run_text(pa, pc, a[lo:hi], c.nullable)
+                texts.append(cache[key])
+            per.append(_bulk_record_array(pa, pc, c.id, t, lo, texts, c.fields))
+        k = len(self.channels)
+        ch = np.repeat(np.array([[c.id for c in self.channels]], dtype=np.int64), m, axis=0).ravel()
+        lt = np.repeat(t, k)
+        if k == 1:
+            return _Records.from_arrow(ch, lt, per[0])
+        order = (np.arange(m)[:, None] + m * np.arange(k)[None, :]).ravel()
+        return _Records.from_arrow(ch, lt, pa.concat_arrays(per).take(pa.array(order)))
+
+
+class _BulkTicks:
+    """Every added channel's tick messages merged by log time (as :class:`_Ticks` hands them over), in
+    pieces of at most :data:`_BULK_TICKS` ticks per feed."""
+
+    def __init__(self, channels: Sequence[_NewChannel], arrow: Any):
+        groups: list[tuple[np.ndarray, list[_NewChannel]]] = []
+        for c in channels:
+            for t, members in groups:
+                if t is c.t_ns or np.array_equal(t, c.t_ns):
+                    members.append(c)
+                    break
+            else:
+                groups.append((c.t_ns, [c]))
+        self._pa = arrow[0]
+        self._feeds = [_BulkFeed(t, members, arrow) for t, members in groups]
+
+    @property
+    def next_t(self) -> int:
+        return min((f.next_t for f in self._feeds), default=_NEVER)
+
+    def take_before(self, limit: int | None) -> _Records | None:
+        """The next piece of the pending ticks earlier than ``limit`` ns (None: no limit), or None."""
+        feeds = self._feeds
+        ends = [min(f.end_before(limit), f.i + _BULK_TICKS) for f in feeds]
+        capped = [f.t[e] for f, e in zip(feeds, ends, strict=True) if e < f.end_before(limit)]
+        if capped:  # a feed stops short of the limit: the others stop before its first tick left
+            cut = int(min(capped))
+            ends = [min(e, f.end_before(cut)) for f, e in zip(feeds, ends, strict=True)]
+        parts = [f.take(e) for f, e in zip(feeds, ends, strict=True) if e > f.i]
+        if not parts:
+            return None
+        if len(parts) == 1:
+            return parts[0]
+        # stable by log time: at the same time the feed added first goes first, then its tick's channels
+        times = np.concatenate([p.lt for p in parts])
+        return _interleave(self._pa, parts, np.argsort(times, kind="stable"))
+
+
+class _BulkMerge:
+    """Input (or source) messages gathered in batches and merged with the ticks in bulk.
+
+    A tick goes just before the first message with a later log time, as in the
+    message-by-message path; what is merged goes to the output through
+    :meth:`_Out.add_records`.
+    """
+
+    def __init__(self, out: _Out, ticks: _BulkTicks, pa: Any):
+        self._out = out
+        self._ticks = ticks
+        self._pa = pa
+        self.ch: list[int] = []
+        self.lt: list[int] = []
+        self.recs: list[bytes] = []
+
+    def add(self, ch: int, lt: int, rec: bytes) -> None:
+        self.ch.append(ch)
+        self.lt.append(lt)
+        self.recs.append(rec)
+        if len(self.recs) >= _BULK_INPUT:
+            self.flush()
+
+    def flush(self) -> None:
+        """Write the gathered messages and every tick before them."""
+        if not self.recs:
+            return
+        n = len(self.recs)
+        offs = np.zeros(n + 1, dtype=np.int64)
+        np.cumsum(np.fromiter(map(len, self.recs), dtype=np.int64, count=n), out=offs[1:])
+        inputs = _Records(np.array(self.ch, dtype=np.int64), np.array(self.lt, dtype=np.uint64),
+                          b"".join(self.recs), offs)
+        self.ch, self.lt, self.recs = [], [], []
+        running = np.maximum.accumulate(inputs.lt)
+        limit = int(running[-1])
+        done = 0  # inputs written so far
+        while self._ticks.next_t < limit:
+            piece = self._ticks.take_before(limit)
+            if piece is None:
+                break
+            first_after = np.searchsorted(running, piece.lt, side="right") - done  # per tick
+            upto = done + int(first_after[-1])  # the inputs before this piece's last tick
+            k = upto - done
+            m = len(piece)
+            order = np.empty(m + k, dtype=np.int64)
+            order[np.arange(m) + first_after] = k + np.arange(m)
+            order[np.arange(k) + np.searchsorted(first_after, np.arange(k), side="right")] = np.arange(k)
+            if k == 0:
+                self._add(piece)
+            else:
+                self._add(_interleave(self._pa, [_slice(inputs, done, upto), piece], order))
+            done = upto
+        if done < n:
+            self._add(_slice(inputs, done, n))
+
+    def ticks_before(self, limit: int | None) -> None:
+        """Write every pending tick earlier than ``limit`` ns (None: all)."""
+        self.flush()
+        while True:
+            piece = self._ticks.take_before(limit)
+            if piece is None:
+                return
+            self._add(piece)
+
+    def _add(self, r: _Records) -> None:
+        self._out.add_records(r.ch, r.lt, r.data, r.offs)
+
+
+def _slice(r: _Records, lo: int, hi: int) -> _Records:
+    return _Records(r.ch[lo:hi], r.lt[lo:hi], r.data, r.offs[lo:hi + 1])
+
+
+# ---------------------------------------------------------------------------------------------
 # the input's ids
 
 
@@ -745,7 +1075,8 @@ def write_augmented_mcap(out_path: Path, channels: Sequence[AddedChannel] | Pipe
                          extra_metadata: Mapping[str, str] | None = None,
                          compression: str = "zstd", chunk_size: int = 1 << 20,
                          extra_records: Sequence[tuple[str, Mapping[str, str]]] = (),
-                         source_channels: Sequence[SourceChannel] = (), recover: bool = False) -> int:
+                         source_channels: Sequence[SourceChannel] = (), recover: bool = False,
+                         bulk: bool = True) -> int:
     """Write ``out_path``: the input MCAP's records unchanged plus the added channels.
 
     The input is streamed once (twice if its summary does not list every schema
@@ -797,6 +1128,9 @@ def write_augmented_mcap(out_path: Path, channels: Sequence[AddedChannel] | Pipe
         damage; see :func:`~mcs_replay.io.mcap_records.iter_mcap`) and add a metadata
         record ``mcs_replay.recovery`` saying where the damage is and what was
         lost; the output is a valid MCAP. Without it a damaged input is an error.
+    bulk : bool
+        Build, merge and frame the messages from arrays (default; needs pyarrow). False
+        takes them one by one, the plain reference path: the file is the same, byte for byte.
 
     Returns
     -------
@@ -820,7 +1154,7 @@ def write_augmented_mcap(out_path: Path, channels: Sequence[AddedChannel] | Pipe
         run_metadata = {**pipeline_metadata(channels), **(run_metadata or {})}
         channels = filter_output_channels(channels, logs=logs)
     args = (out_path, channels, input_path, src, command_line, version, run_metadata or {},
-            extra_metadata or {}, compression, chunk_size, extra_records, source_channels, recover)
+            extra_metadata or {}, compression, chunk_size, extra_records, source_channels, recover, bulk)
     with paused_gc():
         ids = None if input_path is None else _input_ids(Path(input_path), src, recover=recover)
         try:
@@ -834,7 +1168,7 @@ def _write(ids: _InputIds | None, out_path: Path, channels: Sequence[AddedChanne
            src: str | None, command_line: Sequence[str], version: str, run_metadata: Mapping[str, str],
            extra_metadata: Mapping[str, str], compression: str, chunk_size: int,
            extra_records: Sequence[tuple[str, Mapping[str, str]]], source_channels: Sequence[SourceChannel],
-           recover: bool) -> int:
+           recover: bool, bulk: bool = True) -> int:
     from mcap.records import Attachment, Channel, Metadata, Schema
 
     src_schemas: dict[tuple[str, bytes, str], int] = {}
@@ -863,68 +1197,94 @@ def _write(ids: _InputIds | None, out_path: Path, channels: Sequence[AddedChanne
         raise OutputError(f"cannot write: {e.strerror}", source=str(out_path)) from None
     try:
         with f:
-            out = _Out(f, compression=compression, chunk_size=chunk_size)
-            out.start(ids.profile if ids is not None else "", f"mcs-replay/{version}")
-            out.add_metadata(Metadata(name="mcs_replay", metadata=meta))
-            for name, record in extra_records:
-                out.add_metadata(Metadata(name=name, metadata={str(k): str(v) for k, v in record.items()}))
-            for name, (sid, data) in new_schemas.items():
-                out.add_schema(Schema(id=sid, name=name, encoding="jsonschema", data=data))
-            for (name, data, encoding), sid in src_schemas.items():
-                out.add_schema(Schema(id=sid, name=name, encoding=encoding, data=data))
-            for cid, sc in src_channels:
-                sid = src_schemas[(sc.schema_name, sc.schema, sc.schema_encoding)]
-                out.add_channel(Channel(id=cid, topic=sc.topic, message_encoding=sc.message_encoding,
-                                        schema_id=sid,
-                                        metadata=dict(sc.metadata)))
-            for c in new:
-                out.add_channel(Channel(id=c.id, topic=c.topic, message_encoding="json",
-                                        schema_id=c.schema_id, metadata=c.metadata))
-            add = out.add_message
-            ticks = _Ticks(new, add)
-            if input_path is not None:
-                summary: dict[type, dict[int, Any]] = {Schema: {}, Channel: {}}
-                first_id = {Schema: schema_id, Channel: first_channel}
-                copy = {Schema: out.add_schema, Channel: out.add_channel}
-                recovery = Recovery() if recover else None
-                for ev in iter_mcap(Path(input_path), source=src, recover=recovery):
-                    if ev[0] == MSG:
-                        _, ch, lt, buf, a, b = ev
-                        if lt > ticks.next_t:  # ticks before this message go first
-                            ticks.before(lt)
-                        if ch >= first_channel:
-                            _collision(ids, "channel", ch)
-                        add(ch, lt, buf[a:b])
-                        continue
-                    rec, in_summary = ev[1], ev[3]
-                    kind = type(rec)
-                    if kind is Schema or kind is Channel:
-                        if rec.id >= first_id[kind]:
-                            _collision(ids, kind.__name__.lower(), rec.id)
-                        if in_summary:
-                            summary[kind].setdefault(rec.id, rec)
-                        else:
-                            copy[kind](rec)
-                    elif kind is Attachment:
-                        out.add_attachment(rec)
-                    elif kind is Metadata and not in_summary:
-                        out.add_metadata(rec)
-                # schemas/channels only the input's summary had: keep them in the output's summary
-                for k, s in summary[Schema].items():
-                    out.schemas.setdefault(k, s)
-                for k, c in summary[Channel].items():
-                    out.channels.setdefault(k, c)
-                if recovery is not None and recovery.damaged:
-                    out.add_metadata(Metadata(name="mcs_replay.recovery", metadata=recovery.metadata()))
-            for lt, cid, rec in _source_records(src_channels):
-                if lt > ticks.next_t:
-                    ticks.before(lt)
-                add(cid, lt, rec)
-            ticks.before(_NEVER + 1)  # the rest
-            out.finish()
-            return out.n_messages
+            out = _Out(f, compression=compression, chunk_size=chunk_size, threaded=bulk)
+            try:
+                out.start(ids.profile if ids is not None else "", f"mcs-replay/{version}")
+                out.add_metadata(Metadata(name="mcs_replay", metadata=meta))
+                for name, record in extra_records:
+                    out.add_metadata(Metadata(name=name,
+                                              metadata={str(k): str(v) for k, v in record.items()}))
+                for name, (sid, data) in new_schemas.items():
+                    out.add_schema(Schema(id=sid, name=name, encoding="jsonschema", data=data))
+                for (name, data, encoding), sid in src_schemas.items():
+                    out.add_schema(Schema(id=sid, name=name, encoding=encoding, data=data))
+                for cid, sc in src_channels:
+                    sid = src_schemas[(sc.schema_name, sc.schema, sc.schema_encoding)]
+                    out.add_channel(Channel(id=cid, topic=sc.topic, message_encoding=sc.message_encoding,
+                                            schema_id=sid,
+                                            metadata=dict(sc.metadata)))
+                for c in new:
+                    out.add_channel(Channel(id=c.id, topic=c.topic, message_encoding="json",
+                                            schema_id=c.schema_id, metadata=c.metadata))
+                arrow = _arrow() if bulk else None
+                merge = None if arrow is None else _BulkMerge(out, _BulkTicks(new, arrow), arrow[0])
+                if merge is None:
+                    add = out.add_message
+                    ticks: Any = _Ticks(new, add)
+                    flush = _nothing
+                else:  # gathered, merged with the ticks and framed in bulk
+                    add, flush = merge.add, merge.flush
+                    ticks = _NoTicks
+                if input_path is not None:
+                    summary: dict[type, dict[int, Any]] = {Schema: {}, Channel: {}}
+                    first_id = {Schema: schema_id, Channel: first_channel}
+                    copy = {Schema: out.add_schema, Channel: out.add_channel}
+                    recovery = Recovery() if recover else None
+                    for ev in iter_mcap(Path(input_path), source=src, recover=recovery):
+                        if ev[0] == MSG:
+                            _, ch, lt, buf, a, b = ev
+                            if lt > ticks.next_t:  # ticks before this message go first
+                                ticks.before(lt)
+                            if ch >= first_channel:
+                                _collision(ids, "channel", ch)
+                            add(ch, lt, buf[a:b])
+                            continue
+                        flush()
+                        rec, in_summary = ev[1], ev[3]
+                        kind = type(rec)
+                        if kind is Schema or kind is Channel:
+                            if rec.id >= first_id[kind]:
+                                _collision(ids, kind.__name__.lower(), rec.id)
+                            if in_summary:
+                                summary[kind].setdefault(rec.id, rec)
+                            else:
+                                copy[kind](rec)
+                        elif kind is Attachment:
+                            out.add_attachment(rec)
+                        elif kind is Metadata and not in_summary:
+                            out.add_metadata(rec)
+                    flush()
+                    # schemas/channels only the input's summary had: keep them in the output's summary
+                    for k, s in summary[Schema].items():
+                        out.schemas.setdefault(k, s)
+                    for k, c in summary[Channel].items():
+                        out.channels.setdefault(k, c)
+                    if recovery is not None and recovery.damaged:
+                        out.add_metadata(Metadata(name="mcs_replay.recovery", metadata=recovery.metadata()))
+                for lt, cid, rec in _source_records(src_channels):
+                    if lt > ticks.next_t:
+                        ticks.before(lt)
+                    add(cid, lt, rec)
+                if merge is None:
+                    ticks.before(_NEVER + 1)  # the rest
+                else:
+                    merge.ticks_before(None)
+                out.finish()
+                return out.n_messages
+            finally:
+                out.close()
     except OSError as e:
         raise OutputError(f"cannot write: {e.strerror or e}", source=str(out_path)) from None
+
+
+def _nothing() -> None:
+    pass
+
+
+class _NoTicks:
+    """The bulk path's stand-in for :class:`_Ticks` in the input loop: its merge places the ticks."""
+
+    next_t = _NEVER + 1
 
 
 def _collision(ids: _InputIds | None, what: str, ident: int) -> None:
