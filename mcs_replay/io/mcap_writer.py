@@ -225,20 +225,20 @@ class _Out:
         if not self._bulk:
             return [(c, np.frombuffer(idx, dtype=np.uint64).reshape(-1, 2)) for c, idx in self._index.items()]
         assert not self._index, "a chunk is written either message by message or in bulk"
-        ch = np.concatenate([b[0] for b in self._bulk]).astype(np.int64)
+        ch = np.concatenate([b[0] for b in self._bulk]).astype(np.uint16)  # ids are 16-bit
         lt = np.concatenate([b[1] for b in self._bulk]).astype(np.uint64)
         off = np.concatenate([b[2] for b in self._bulk]).astype(np.uint64)
-        uniq, first = np.unique(ch, return_index=True)
-        order = np.argsort(ch, kind="stable")
-        lo = np.searchsorted(ch[order], uniq, side="left")
-        hi = np.searchsorted(ch[order], uniq, side="right")
+        order = np.argsort(ch, kind="stable")  # a radix sort on 16 bits; stable: file order per channel
+        by_ch = ch[order]
+        starts = np.flatnonzero(np.r_[True, by_ch[1:] != by_ch[:-1]])
+        ends = np.r_[starts[1:], by_ch.shape[0]]
         entries = []
-        for k in np.argsort(first).tolist():
-            sel = order[lo[k]:hi[k]]
+        for k in np.argsort(order[starts], kind="stable").tolist():  # channels in first-seen order
+            sel = order[starts[k]:ends[k]]
             pairs = np.empty((sel.shape[0], 2), dtype=np.uint64)
             pairs[:, 0] = lt[sel]
             pairs[:, 1] = off[sel]
-            entries.append((int(uniq[k]), pairs))
+            entries.append((int(by_ch[starts[k]]), pairs))
         return entries
 
     def add_schema(self, schema: Any) -> None:
@@ -259,7 +259,7 @@ class _Out:
         if not self._index and not self._bulk:
             return  # schemas/channels only: they stay for the next chunk (like mcap's Writer)
         entries = self._chunk_entries()
-        data = b"".join(self._parts)
+        data = self._parts[0] if len(self._parts) == 1 else b"".join(self._parts)  # one slice: no copy
         self._parts = []
         self._size = 0
         self._index = {}
@@ -685,11 +685,11 @@ def _bulk_record_array(pa: Any, pc: Any, cid: int, t: np.ndarray, first_seq: int
     head["seq"] = np.arange(first_seq, first_seq + n, dtype=np.uint64) & 0xFFFFFFFF
     head["log"] = t
     head["pub"] = t
-    heads = pc.cast(pa.FixedSizeBinaryArray.from_buffers(pa.binary(31), n, [None, pa.py_buffer(head)]),
-                    pa.binary())
+    head_offs = np.arange(0, 31 * (n + 1), 31, dtype=np.int32)
+    heads = pa.Array.from_buffers(pa.binary(), n, [None, pa.py_buffer(head_offs), pa.py_buffer(head)])
     pieces: list[Any] = [heads]
     for key, text in zip(keys, texts, strict=True):
-        pieces += [pa.scalar(key.encode(), pa.binary()), text.cast(pa.binary())]
+        pieces += [pa.scalar(key.encode(), pa.binary()), text.view(pa.binary())]
     pieces.append(pa.scalar(b"}", pa.binary()))
     return pc.binary_join_element_wise(*pieces, pa.scalar(b"", pa.binary()))
 
