@@ -54,6 +54,9 @@ _INT64_MAX = (1 << 63) - 1
 _INT64_MIN = -(1 << 63)
 _NO_TIME = 1 << 64  # above every uint64 log time
 _MISSING = object()
+_CDR_INTEGERS = frozenset({"byte", "char", "int8", "uint8", "int16", "uint16", "int32", "uint32", "int64",
+                           "uint64"})
+_FAST_CDR = True  # ROS 2 selected fields by a compiled reader (False: every message decoded; for tests)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -175,6 +178,11 @@ class _Feed:
     typed: bool = False  # ROS 2 / protobuf objects rather than JSON values (decoder.typed, looked up once)
     decode: Any = None  # decoder.decode, looked up once
     handle: Any = None  # handle(lt, buf, a, b, feed): the collector's method for this channel's messages
+    fast: Any = None  # ROS 2: the compiled reader of the selected fields (decode.cdr_field_reader)
+    layout: list[tuple[_Candidate, int, bool]] = field(default_factory=list)  # (target, where, quaternion)
+    quaternions: list[int] = field(default_factory=list)  # where the quaternions' w, x, y, z are
+    pending_buf: Any = None  # bulk: the buffer of the messages gathered, and where they are in it
+    pending: list[int] = field(default_factory=list)  # lt, start, end, lt, start, end, ...
 
     def __post_init__(self) -> None:
         self.typed = self.decoder.typed
@@ -256,6 +264,7 @@ def read_mcap_signals(path: Path, specs: Sequence[SignalSpec],
     path = Path(path)
     src = str(path)
     col = _Collector(list(specs), src, options.time_source, skip_bad=options.skip_bad)
+    col.bulk = _FAST_CDR
     watch = col.watch  # filled in place as channels appear
     n_msgs, t_min, t_max = 0, _NO_TIME, -1
     rec = Recovery() if options.recover else None
@@ -274,7 +283,9 @@ def read_mcap_signals(path: Path, specs: Sequence[SignalSpec],
                 if feed is not None:
                     feed.handle(lt, ev[3], ev[4], ev[5], feed)
             else:
+                col.flush()
                 col.record(ev[1])
+        col.flush()
     col.n_msgs, col.t_min, col.t_max = n_msgs, t_min, t_max
     out = col.result(path)
     if rec is not None and rec.damaged:
@@ -302,6 +313,8 @@ class _Collector:
         self.problems: dict[int, str] = {}  # channel id -> why its messages cannot be decoded
         self.decoders = Decoders() if decoders is None else decoders  # a bag reader brings its own
         self.fmt = fmt
+        self.bulk = False  # read_mcap_signals: ROS 2 messages of a chunk read together (it calls flush)
+        self.bulk_feeds: list[_Feed] = []
         self.topic_index: dict[str, int] = {}
         self.topics: list[str] = []
         self.n_msgs = 0
@@ -391,6 +404,125 @@ class _Collector:
                  and not any(c.quaternion for c in feed.targets))
         feed.handle = self._json_message if plain else self.message
         feed.handle(lt, buf, a, b, feed)
+        if feed.typed and feed.decoder.field_reader is not None and _FAST_CDR:
+            self._compile_fields(feed)
+
+    def _compile_fields(self, feed: _Feed) -> None:
+        """ROS 2: after the first message's strict walk, read the selected fields without decoding."""
+        paths: list[tuple[Any, ...]] = []
+        numbers: list[int] = []
+        layout = []
+        for cand in feed.targets:
+            if cand.accessors is None:
+                continue
+            layout.append((cand, len(paths), cand.quaternion))
+            if cand.quaternion:  # w, x, y, z as quaternion_from_value takes them: float() of each
+                paths += [(*cand.accessors, k) for k in ("w", "x", "y", "z")]
+                numbers += range(len(paths) - 4, len(paths))
+            else:
+                numbers.append(len(paths))
+                paths.append(tuple(cand.accessors))
+        if self.header_time:
+            paths += [("header", "stamp", "sec"), ("header", "stamp", "nanosec")]
+        if not layout:
+            return
+        reader = feed.decoder.field_reader(paths, numbers)  # type: ignore[misc]
+        if reader is None:
+            return
+        types = reader.types
+        for _cand, k, quaternion in layout:
+            if quaternion and "bool" in types[k:k + 4]:
+                return  # not a number to quaternion_from_value: the general path says so
+        if self.header_time and not all(t in _CDR_INTEGERS for t in types[-2:]):
+            return  # header_stamp_ns would look elsewhere: the general path
+        feed.fast, feed.layout = reader, layout
+        feed.quaternions = [k for _c, k, q in layout if q]
+        feed.handle = self._cdr_message
+        if self.bulk and not self.header_time and all(len(c.channels) == 1 for c, _k, _q in layout):
+            feed.handle = self._cdr_gather
+            self.bulk_feeds.append(feed)
+
+    def _cdr_gather(self, lt: int, buf: bytes, a: int, b: int, feed: _Feed) -> None:
+        """Bulk ROS 2: keep where the message is; its buffer's messages are read together (:meth:`flush`)."""
+        if buf is not feed.pending_buf:
+            if feed.pending:
+                self._flush_feed(feed)
+            feed.pending_buf = buf
+        feed.pending += (lt, a, b)
+
+    def flush(self) -> None:
+        """Read the messages gathered by the bulk ROS 2 feeds (before any other record, and at the end)."""
+        for feed in self.bulk_feeds:
+            if feed.pending:
+                self._flush_feed(feed)
+
+    def _flush_feed(self, feed: _Feed) -> None:
+        from .decode import cdr_bulk_values
+
+        pend = np.array(feed.pending, dtype=np.int64).reshape(-1, 3)
+        buf = feed.pending_buf
+        feed.pending = []
+        feed.pending_buf = None
+        lts, starts, ends = pend[:, 0], pend[:, 1] + MESSAGE_DATA_OFFSET, pend[:, 2]
+        ok, vals = cdr_bulk_values(feed.fast, buf, starts, ends)
+        for k in feed.quaternions:  # a rotation, as _quaternion checks it (the same float64 operations)
+            w, x, y, z = vals[:, k], vals[:, k + 1], vals[:, k + 2], vals[:, k + 3]
+            with np.errstate(all="ignore"):
+                n2 = w * w + x * x + y * y + z * z
+                ok &= np.isfinite(n2) & (n2 > 1e-18)
+        m = ok.shape[0]
+        bad = [*np.flatnonzero(~ok).tolist(), m]
+        i = 0
+        for j in bad:  # runs of messages read in bulk, each bad one through the message by message path
+            if j > i:
+                self._add_run(feed, lts[i:j], vals[i:j])
+            if j < m:
+                self._cdr_message(int(lts[j]), buf, int(pend[j, 1]), int(pend[j, 2]), feed)
+            i = j + 1
+
+    def _add_run(self, feed: _Feed, t: np.ndarray, vals: np.ndarray) -> None:
+        topic = feed.topic
+        self.topic_index[topic] = self.topic_index.get(topic, 0) + t.shape[0]
+        back = int(np.count_nonzero(t[1:] < t[:-1]))
+        for cand, k, quaternion in feed.layout:
+            if cand.error is not None:
+                continue
+            tv = cand.t
+            cand.unsorted += back + (1 if tv and int(t[0]) < tv[-1] else 0)
+            tv.frombytes(t.astype(np.int64).tobytes())
+            cols = vals[:, k:k + 4] if quaternion else vals[:, k]
+            cand.v.frombytes(np.ascontiguousarray(cols, dtype=np.float64).tobytes())
+
+    def _cdr_message(self, lt: int, buf: bytes, a: int, b: int, feed: _Feed) -> None:
+        """:meth:`message` for ROS 2 messages whose selected fields a compiled reader takes: the same
+        values, and any message it cannot take, or whose values or stamp are not usable, goes through
+        :meth:`message`, which says what is wrong (or skips it)."""
+        vals = feed.fast(buf, a + MESSAGE_DATA_OFFSET, b)
+        if vals is None:
+            return self.message(lt, buf, a, b, feed)
+        t = lt
+        if self.header_time:  # header_stamp_ns: header.stamp.{sec,nanosec} first; checked as _stamp does
+            t = vals[-2] * 1_000_000_000 + vals[-1]
+            if t == 0 or not _INT64_MIN <= t <= _INT64_MAX:
+                return self.message(lt, buf, a, b, feed)
+        for k in feed.quaternions:  # a rotation (as _quaternion checks), before any value is kept
+            w, x, y, z = vals[k], vals[k + 1], vals[k + 2], vals[k + 3]
+            n2 = w * w + x * x + y * y + z * z
+            if not (n2 - n2 == 0.0 and n2 > 1e-18):
+                return self.message(lt, buf, a, b, feed)
+        topic = feed.topic
+        self.topic_index[topic] = self.topic_index.get(topic, 0) + 1
+        for cand, k, quaternion in feed.layout:
+            if cand.error is not None:
+                continue
+            tv = cand.t
+            if tv and t < tv[-1]:
+                cand.unsorted += 1
+            tv.append(t)
+            if quaternion:
+                cand.v.extend(vals[k:k + 4])
+            else:
+                cand.v.append(vals[k])
 
     def _json_message(self, lt: int, buf: bytes, a: int, b: int, feed: _Feed) -> None:
         """:meth:`message` for the common case, kept lean: JSON, log time, scalar selectors."""
