@@ -16,6 +16,11 @@ channel's messages only. What ``decode`` returns is walked by
 
 A channel whose encoding is none of these, or whose schema does not parse, is
 refused with :class:`UndecodableChannel`, naming the channel and the encoding.
+
+For ROS 2 the MCAP reader mostly skips the decoder: :func:`cdr_field_reader`
+compiles, from the schema, a reader of just the selected fields (the decoder's
+walk without its objects) and :func:`cdr_bulk_values` reads the messages of a
+chunk that share a layout at once; whatever these cannot take goes to the decoder.
 """
 
 from __future__ import annotations

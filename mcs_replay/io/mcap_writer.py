@@ -31,11 +31,18 @@ file order merged with the new tick messages by log time (a tick is written
 just before the first input message with a later log time), so a reader that
 plays the file in order sees them interleaved.
 
-Speed: the input is streamed, never held; tick messages are built a block of
-ticks at a time, their numbers as the shortest text that reads back to the
-same float64 (pyarrow's vectorized float-to-string cast, which rerun-sdk brings
-along; ``repr`` if pyarrow is missing), and the garbage collector is paused
-during the pass (:func:`~mcs_replay.io.mcap_records.paused_gc`).
+Speed: the input is streamed, never held, and the garbage collector is paused
+during the pass (:func:`~mcs_replay.io.mcap_records.paused_gc`). The tick
+messages' numbers are the shortest text that reads back to the same float64
+(pyarrow's vectorized float-to-string cast, which rerun-sdk brings along;
+``repr`` if pyarrow is missing). With pyarrow the default is the bulk path
+(:class:`_BulkTicks`, :class:`_BulkMerge`, :meth:`_Out.add_records`): the records
+of a range of ticks are built as one Arrow array per channel (each run of
+bit-identical values formatted once), interleaved tick by tick, merged with the
+input's messages in batches by ``searchsorted`` on log times, framed into chunks
+by their offsets, and each chunk is compressed in a thread while the next are
+built. It writes the same bytes as the message-by-message path (``bulk=False``),
+which stays as the plain reference (tests hold them equal).
 """
 
 from __future__ import annotations
