@@ -90,7 +90,7 @@ _MSG_INDEX_HEAD = struct.Struct("<BQHI")
 _FOOTER_PREFIX = struct.Struct("<BQQQ")
 _TICK_BLOCK = 8192
 _NEVER = 1 << 64
-_IN_FLIGHT = 48  # chunks being compressed (about 1 MiB each) before the writer waits for the oldest
+_IN_FLIGHT = 16  # chunks being compressed (about 1 MiB each) before the writer waits for the oldest
 
 
 def filter_output_schema() -> bytes:
@@ -812,7 +812,7 @@ class _Ticks:
 # ---------------------------------------------------------------------------------------------
 # the bulk path: the same records in the same order, built and framed from arrays
 
-_BULK_TICKS = 32768  # ticks of one feed built at a time (8 channels: about 25 MB of records)
+_BULK_TICKS = 8192  # ticks of one feed built at a time (8 channels: about 6 MB of records)
 _BULK_INPUT = 8192  # input messages gathered before they are merged with the ticks
 
 
