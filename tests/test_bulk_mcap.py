@@ -183,3 +183,36 @@ def test_run_text_is_the_plain_text() -> None:
         want = mcap_writer._arrow_text(pa, pc, v, nullable).to_pylist()
         assert got == want
         assert got[1] == "-0.0" and got[2] == "-0.0" and got[0] == "0"
+
+
+def test_the_typescript_reader_agrees_with_every_bulk_output(tmp_path: Path) -> None:
+    """@mcap/core (streaming and indexed) reads what the bulk path writes, as the Python side does."""
+    from .test_independent_reader import HAVE_TS, IN_CI, assert_agree, ts_read
+
+    if not HAVE_TS:
+        if IN_CI:
+            pytest.fail("MCS_REPLAY_CI=1 but the TypeScript reader is not installed")
+        pytest.skip("Node.js or tests/ts/node_modules missing")
+    from mcs_replay.io.rosbag_reader import bag_source
+    from mcs_replay.io.ulog_mcap import ulog_source
+
+    rng = np.random.default_rng(21)
+    t = T0 + np.arange(3000, dtype=np.int64) * 5_000_000
+    chans = _channels(rng, [t, t[::4] + 7, np.sort(t[rng.integers(0, 3000, 200)])], nan=True)
+    outs = []
+    for name, kw in {
+        "no_input": {"input_path": None},
+        "mcap_input": {"input_path": SAMPLES / "joystick_session.mcap", "chunk_size": 100_000},
+        "ros2_input": {"input_path": SAMPLES / "joystick_session_ros2.mcap", "compression": "lz4"},
+        "ulog": {"input_path": None, "source": lambda: ulog_source(SAMPLES / "px4_manual_flight.ulg")},
+        "bag": {"input_path": None, "source": lambda: bag_source(SAMPLES / "turtlesim.bag")},
+    }.items():
+        out = tmp_path / f"{name}.mcap"
+        make = kw.pop("source", None)
+        if make is not None:
+            kw["source_channels"], kw["extra_records"] = make()  # type: ignore[operator]
+        write_augmented_mcap(out, chans, command_line=["test"], version="0", **kw)  # type: ignore[arg-type]
+        outs.append(out)
+    ts = ts_read(outs)
+    for out in outs:
+        assert_agree(out, ts[str(out)])
