@@ -72,6 +72,7 @@ def small_pieces(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(mcap_writer, "_BULK_TICKS", 7)
     monkeypatch.setattr(mcap_writer, "_BULK_INPUT", 5)
     monkeypatch.setattr(mcap_writer, "_IN_FLIGHT", 2)
+    monkeypatch.setattr(mcap_writer, "_BULK_INPUT_BYTES", 300)
 
 
 @pytest.mark.parametrize("compression", ["zstd", "lz4", ""])
@@ -112,6 +113,7 @@ def test_mcap_input_merged_like_the_reference(tmp_path: Path, sample: str, piece
     if pieces == "small":
         monkeypatch.setattr(mcap_writer, "_BULK_TICKS", 11)
         monkeypatch.setattr(mcap_writer, "_BULK_INPUT", 13)
+        monkeypatch.setattr(mcap_writer, "_BULK_INPUT_BYTES", 2000)
     from mcap.reader import make_reader
 
     inp = SAMPLES / sample

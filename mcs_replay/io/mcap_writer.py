@@ -814,6 +814,7 @@ class _Ticks:
 
 _BULK_TICKS = 8192  # ticks of one feed built at a time (8 channels: about 6 MB of records)
 _BULK_INPUT = 8192  # input messages gathered before they are merged with the ticks
+_BULK_INPUT_BYTES = 64 << 20  # ... or input bytes (Arrow's binary arrays have 32-bit offsets)
 
 
 class _Records:
@@ -950,12 +951,14 @@ class _BulkMerge:
         self.ch: list[int] = []
         self.lt: list[int] = []
         self.recs: list[bytes] = []
+        self.size = 0  # bytes gathered
 
     def add(self, ch: int, lt: int, rec: bytes) -> None:
         self.ch.append(ch)
         self.lt.append(lt)
         self.recs.append(rec)
-        if len(self.recs) >= _BULK_INPUT:
+        self.size += len(rec)
+        if len(self.recs) >= _BULK_INPUT or self.size >= _BULK_INPUT_BYTES:
             self.flush()
 
     def flush(self) -> None:
@@ -967,7 +970,7 @@ class _BulkMerge:
         np.cumsum(np.fromiter(map(len, self.recs), dtype=np.int64, count=n), out=offs[1:])
         inputs = _Records(np.array(self.ch, dtype=np.int64), np.array(self.lt, dtype=np.uint64),
                           b"".join(self.recs), offs)
-        self.ch, self.lt, self.recs = [], [], []
+        self.ch, self.lt, self.recs, self.size = [], [], [], 0
         running = np.maximum.accumulate(inputs.lt)
         limit = int(running[-1])
         done = 0  # inputs written so far
