@@ -73,6 +73,7 @@ def small_pieces(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(mcap_writer, "_BULK_INPUT", 5)
     monkeypatch.setattr(mcap_writer, "_IN_FLIGHT", 2)
     monkeypatch.setattr(mcap_writer, "_BULK_INPUT_BYTES", 300)
+    monkeypatch.setattr(mcap_writer, "_BULK_RECORDS", 10)  # a feed of 3 channels: 3 ticks a piece
 
 
 @pytest.mark.parametrize("compression", ["zstd", "lz4", ""])

@@ -812,7 +812,8 @@ class _Ticks:
 # ---------------------------------------------------------------------------------------------
 # the bulk path: the same records in the same order, built and framed from arrays
 
-_BULK_TICKS = 8192  # ticks of one feed built at a time (8 channels: about 6 MB of records)
+_BULK_TICKS = 8192  # ticks of one feed built at a time (8 channels: about 6 MB of records) ...
+_BULK_RECORDS = 65536  # ... and at most this many records (a feed of many channels takes fewer ticks)
 _BULK_INPUT = 8192  # input messages gathered before they are merged with the ticks
 _BULK_INPUT_BYTES = 64 << 20  # ... or input bytes (Arrow's binary arrays have 32-bit offsets)
 
@@ -861,6 +862,7 @@ class _BulkFeed:
         self.t = t_ns.astype(np.uint64)
         self.channels = channels
         self.i = 0  # the first tick not yet handed over
+        self.cap = max(1, min(_BULK_TICKS, _BULK_RECORDS // max(1, len(channels))))  # ticks a piece
         self._pa, self._pc = arrow
 
     @property
@@ -900,7 +902,7 @@ class _BulkFeed:
 
 class _BulkTicks:
     """Every added channel's tick messages merged by log time (as :class:`_Ticks` hands them over), in
-    pieces of at most :data:`_BULK_TICKS` ticks per feed."""
+    pieces of at most :data:`_BULK_TICKS` ticks (and :data:`_BULK_RECORDS` records) per feed."""
 
     def __init__(self, channels: Sequence[_NewChannel], arrow: Any):
         groups: list[tuple[np.ndarray, list[_NewChannel]]] = []
@@ -921,7 +923,7 @@ class _BulkTicks:
     def take_before(self, limit: int | None) -> _Records | None:
         """The next piece of the pending ticks earlier than ``limit`` ns (None: no limit), or None."""
         feeds = self._feeds
-        ends = [min(f.end_before(limit), f.i + _BULK_TICKS) for f in feeds]
+        ends = [min(f.end_before(limit), f.i + f.cap) for f in feeds]
         capped = [f.t[e] for f, e in zip(feeds, ends, strict=True) if e < f.end_before(limit)]
         if capped:  # a feed stops short of the limit: the others stop before its first tick left
             cut = int(min(capped))
