@@ -928,6 +928,12 @@ class _BulkTicks:
         if capped:  # a feed stops short of the limit: the others stop before its first tick left
             cut = int(min(capped))
             ends = [min(e, f.end_before(cut)) for f, e in zip(feeds, ends, strict=True)]
+        if capped and all(e == f.i for f, e in zip(feeds, ends, strict=True)):
+            # every tick left is at the cut or later: the first feed in merge order (earliest next tick,
+            # then the one added first) hands over its ticks at that time, as many as a piece takes
+            f = min(feeds, key=lambda g: g.next_t)  # min() keeps the first of equal keys
+            same = int(np.searchsorted(f.t, f.t[f.i], side="right"))
+            return f.take(min(same, f.i + f.cap, f.end_before(limit)))
         parts = [f.take(e) for f, e in zip(feeds, ends, strict=True) if e > f.i]
         if not parts:
             return None
