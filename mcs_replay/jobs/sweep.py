@@ -400,10 +400,10 @@ def _param_columns(s: Setting, run: Run | None) -> dict[str, Any]:
                 else str(v)) for k, v in cols.items()}
 
 
-def _gains_text(given: dict[str, float], filter_name: str) -> str:
+def _gains_text(given: dict[str, float], filter_name: str, defaults: str = "paper's") -> str:
     if not given:
-        return f"paper's ({filter_name})"
-    return ", ".join(f"{k}={v:g}" for k, v in given.items()) + " + paper's"
+        return f"{defaults} ({filter_name})"
+    return ", ".join(f"{k}={v:g}" for k, v in given.items()) + f" + {defaults}"
 
 
 def sweep_log(task: _Task, signals: Any = None) -> tuple[list[dict[str, Any]], dict[str, Any], list[str]]:
@@ -1012,7 +1012,8 @@ def run_sweep_job(job: SweepJob, progress: Progress | None = None) -> SweepRepor
                           "give --rate to compare at one rate")
     aggregates = aggregate_rows(rows, metrics)
     if closed:
-        text = {s.label: _gains_text({**gains, **s.gains}, s.filter.name) for s in settings}
+        defaults = plant.default_gains if plant is not None else "paper's"
+        text = {s.label: _gains_text({**gains, **s.gains}, s.filter.name, defaults) for s in settings}
         for a in aggregates:
             a["gains_text"] = text.get(a["setting"], "")
     by_label = {s.label: s for s in settings}

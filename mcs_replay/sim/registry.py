@@ -73,6 +73,9 @@ class PlantDef:
     params_note: Callable[[Path], str] | None = None
     """``params_note(path) -> str``: one line on a parameter file for the outputs of a replay that loads it
     (the twin's: its log and held-out figures); None: nothing to say."""
+    default_gains: str = "paper's"
+    """Where a run's gains come from when it gives none, for tables: the paper's, or (the twin) the log's
+    controller and the run's default ``kff``."""
     log_frame: bool = False
     """The plant lives in the log's own frame (the rate twin, identified in it): no frame conversion, and
     ``--frame`` is refused."""
@@ -248,7 +251,7 @@ def _rate_twin() -> PlantDef:
         channels={"state": tuple(f"{a}_rate" for a in AXES),
                   "reference": tuple(n for a in AXES for n in (f"ref_{a}_rate", f"ref_{a}_acc")),
                   "command": tuple(n for a in AXES for n in (f"u_{a}", f"i_{a}"))},
-        log_frame=True, params_note=_twin_note)
+        log_frame=True, params_note=_twin_note, default_gains="the log's")
 
 
 def _twin_note(path: Path) -> str:
