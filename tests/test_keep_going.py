@@ -1,5 +1,6 @@
 """``sweep --keep-going`` (issue 14): a log that fails is skipped and listed with why; the rest is the table
-a run over the good logs alone gives. Exit status 3 when a log was skipped, 2 when every log failed."""
+a run over the good logs alone gives, and its outputs are written: exit status 0 (the skipped logs listed
+on stderr), 2 when every log failed."""
 
 from __future__ import annotations
 
@@ -61,13 +62,14 @@ def test_keep_going_skips_the_logs_that_fail_and_lists_why(capsys, tmp_path, whe
     assert code == 0, err
     code, out, err = cli(capsys, "sweep", *fleet, *GRID, *where, "--keep-going",
                          "--table", str(tmp_path / "kept.csv"))
-    assert code == 3, err
+    assert code == 0, err
     assert (tmp_path / "kept.csv").read_bytes() == (tmp_path / "good.csv").read_bytes()
     assert out == out_good
     skipped = [ln for ln in err.splitlines() if ln.startswith("mcs-replay: skipped: ")]
     assert len(skipped) == 2, err
     assert skipped[0].startswith(f"mcs-replay: skipped: {HOPS}") and "setpoint" in skipped[0]
     assert skipped[1] == f"mcs-replay: skipped: {tmp_path / 'missing.csv'}: no such file"
+    assert "mcs-replay: warning: 2 of 4 logs skipped (--keep-going)" in err.splitlines()
     assert "Traceback" not in err and "error:" not in err
 
 

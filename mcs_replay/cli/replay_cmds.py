@@ -9,10 +9,12 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 
 from ..io import ReadOptions
+from ..jobs.preflight import DEFAULT_LIMITS, JobLimits
 from ..ticks import Window
 from .app import State, app
 from .common import (
     CompareOpt,
+    ConnectOpt,
     FrameOpt,
     KinematicsOpt,
     LogArg,
@@ -20,17 +22,21 @@ from .common import (
     NoiseOpt,
     PlantOpt,
     PlantParamsOpt,
+    PlotOpt,
     QuietOpt,
     SeedOpt,
     SetpointModeOpt,
     SetpointOpt,
+    SpawnOpt,
     Stages,
     StepsOpt,
     compare_mode,
     console,
     fmt,
+    live_target,
     signal_specs,
     step_detection,
+    take_stdout,
     undefined_cell,
 )
 from .config import log_command
@@ -65,10 +71,15 @@ def replay(
     steps: StepsOpt = None,
     table: Annotated[Path | None, typer.Option("--table", show_default="not written",
                                                          help="Write the metrics as CSV.")] = None,
-    rrd: Annotated[Path | None, typer.Option("--rrd", show_default="not written",
-                                                       help="A Rerun recording to write.")] = None,
+    rrd: Annotated[Path | None, typer.Option(
+        "--rrd", show_default="not written",
+        help="A Rerun recording to write; - streams it to stdout (| rerun -).")] = None,
     out: Annotated[Path | None, typer.Option("-o", "--out", show_default="not written",
                                                              help="An augmented MCAP to write.")] = None,
+    spawn: SpawnOpt = False,
+    connect: ConnectOpt = None,
+    plot: PlotOpt = None,
+    limits: JobLimits = DEFAULT_LIMITS,
     quiet: QuietOpt = False,
 ) -> None:
     """Replay a log's setpoints through a plant model and controllers; score every run.
@@ -79,11 +90,15 @@ def replay(
     from ..jobs.replay import ReplayJob, run_replay_job
     from ..sim import parse_noise
 
+    live = live_target(spawn, connect)
+    if rrd is not None and str(rrd) == "-":
+        take_stdout()
     job = ReplayJob(log=log, setpoints=signal_specs(setpoint), measured=signal_specs(measured), plant=plant,
                     setpoint_mode=setpoint_mode, frame=parse_frame(frame), kinematics=kinematics,
                     runs=list(runs or []), mode=compare_mode(compare),
                     noise=parse_noise(noise, seed), plant_params=plant_params, read=read, window=window,
-                    out=out, rrd=rrd, table=table, step_detection=step_detection(steps))
+                    out=out, rrd=rrd, table=table, step_detection=step_detection(steps), limits=limits,
+                    live=live, plot=plot)
     stages = Stages(quiet)
     try:
         report = run_replay_job(job, command_line=["mcs-replay", *State.argv], progress=stages)
@@ -160,11 +175,13 @@ def reproduce(
     from rich.text import Text
 
     from ..exceptions import OutputError
-    from ..io.atomic import atomic_output
+    from ..io.atomic import OutputPath, atomic_output, check_outputs
     from ..jobs.reproduce import TABLE_HEADERS, format_rows, rows_to_json, run_reproduce
 
     if json_out is not None and json_out.suffix.lower() != ".json":
         raise OutputError("the rows go to a .json file", source=str(json_out))
+    check_outputs([OutputPath(json_out, "--json", (".json",), "the rows"),  # before any work
+                   OutputPath(rrd_dir, "--rrd", (), "the recordings' folder", directory=True)])
     stages = Stages(quiet)
     try:
         rows = run_reproduce(experiments or None, rrd_dir=rrd_dir, progress=stages)

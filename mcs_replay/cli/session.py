@@ -84,11 +84,12 @@ def _declared_keys() -> list[Key]:
     """The keys of the options declared by :class:`~mcs_replay.ticks.Window` and
     :class:`~mcs_replay.io.ReadOptions`: each the field's long flag, its kind the field's type."""
     from ..io import ReadOptions
+    from ..jobs.preflight import JobLimits
     from ..ticks import Window
 
     kinds = {str: Kind.STR, float: Kind.FLOAT, int: Kind.INT, bool: Kind.BOOL, Path: Kind.PATH}
     keys = []
-    for cls in (Window, ReadOptions):
+    for cls in (Window, ReadOptions, JobLimits):
         hints = get_type_hints(cls)
         for f in fields(cls):
             t = next(a for a in (get_args(hints[f.name]) or (hints[f.name],)) if a is not type(None))
@@ -107,7 +108,7 @@ KEYS: dict[str, Key] = {k.name: k for k in (
     Key("filter", Kind.SPECS, "filter: reference generators; sweep: grids (-f)"),
     Key("run", Kind.SPECS, "replay/tune: runs of a generator plus gains (--run)"),
     *_declared_keys(),
-    Key("plant", Kind.STR, "the plant model (helicopter, quadrotor)"),
+    Key("plant", Kind.STR, "the plant model (helicopter, quadrotor, quadrotor-rate)"),
     Key("mode", Kind.STR, "quadrotor: position, attitude or rate"),
     Key("frame", Kind.STR, "the log's frame: enu or ned (default: from the log)"),
     Key("kinematics", Kind.STR, "quadrotor: exact or paper"),
@@ -125,13 +126,20 @@ KEYS: dict[str, Key] = {k.name: k for k in (
     Key("particles", Kind.INT, "tune: the swarm's size"),
     Key("jobs", Kind.INT, "sweep: worker processes"),
     Key("cluster", Kind.STR, "sweep/tune: a Dask scheduler address"),
-    Key("keep-going", Kind.BOOL, "sweep: skip the logs that fail, list why (exit status 3)"),
+    Key("keep-going", Kind.BOOL, "sweep: skip the logs that fail, list why"),
     Key("segment", Kind.FLOAT, "fit: multiple-shooting segment, s"),
+    Key("axes", Kind.STR, "fit --plant quadrotor-rate: the axes to fit (roll,pitch,yaw)"),
+    Key("holdout", Kind.FLOAT, "fit --plant quadrotor-rate: the last part of the flown time held out"),
     Key("out", Kind.PATH, "the output file (-o)"),
     Key("rrd", Kind.PATH, "a Rerun recording to write"),
+    Key("spawn", Kind.BOOL, "filter/replay: start a Rerun viewer and stream into it"),
+    Key("connect", Kind.STR, "filter/replay: stream into the Rerun viewer at this address"),
+    Key("plot", Kind.PATH, "filter/replay: a picture to draw (.png, .svg, .html)"),
     Key("table", Kind.PATH, "a metrics table to write"),
     Key("summary", Kind.PATH, "sweep: a summary table to write"),
-    Key("json", Kind.PATH, "tune: the history as JSON"),
+    Key("pareto", Kind.STR, "sweep: the Pareto front's two metrics, X,Y (a lag, a roughness)"),
+    Key("plot", Kind.PATH, "sweep: a PNG of the Pareto front to write"),
+    Key("json", Kind.PATH, "tune: the history as JSON; fit --plant quadrotor-rate: the validation report"),
     Key("quiet", Kind.BOOL, "no progress on stderr"),
 )}
 """Every key a session file may hold, by name: the reading options and the window's

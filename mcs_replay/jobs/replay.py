@@ -21,6 +21,7 @@ from ..metrics import DEFAULT_DETECTION, StepDetection, score_batch
 from ..signals import SignalSpec
 from ..sim import CompareMode, Noise, Run, SimBatch
 from ..ticks import window_columns
+from .preflight import DEFAULT_LIMITS, JobLimits
 from .progress import NullProgress, Progress
 from .sampling import Sampling, sample_log
 
@@ -65,6 +66,12 @@ class ReplayJob(Sampling):
     """``--table``: the metrics table (CSV)."""
     step_detection: StepDetection = DEFAULT_DETECTION
     """What counts as a step of a setpoint for the step metrics (``--steps``)."""
+    limits: JobLimits = DEFAULT_LIMITS
+    """``--force`` and ``--memory-budget``: how big the job may be (:mod:`~.preflight`)."""
+    live: str | None = None
+    """Stream the recording into a viewer too: ``spawn`` (``--spawn``) or a gRPC address (``--connect``)."""
+    plot: Path | None = None
+    """``--plot``: a picture (``.png``, ``.svg``, ``.html``)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -114,15 +121,27 @@ def run_replay_job(job: ReplayJob, *, command_line: Sequence[str] = (),
 
     progress = progress or NullProgress()
     plant = get_plant(job.plant)
-    setpoint_mode, _ = plant.resolve_mode(job.setpoint_mode)
+    setpoint_mode, axes = plant.resolve_mode(job.setpoint_mode)
     params = apply_kinematics(plant, load_plant_params(plant, job.plant_params), job.kinematics)
     frame_axes = plant.frame_axes(setpoint_mode)  # none for a plant in the log's own frame
     resolve_frame(job.frame, frame_axes, "", (), plant.name)  # a --frame the plant has none for fails early
     runs = build_runs(plant, job.runs)
-    _check_outputs(job)
+    from .._hooks import at_stage
+    from ..io.probe import probe_log, probe_signals
+    from ..io.readers import read_signals
+
+    _check_outputs(job)  # the preflight: every output path, then the job's size, before the log is read
+    probe = probe_log(job.log, job.read)
+    rate_hz = job.window.rate_hz if job.window.rate_hz is not None else plant.rate_hz
+    if probe is not None:
+        _check_size(job, probe, rate_hz, len(axes), len(runs))
+    at_stage("read")
     progress.stage(f"reading {job.log}")
+    signals = read_signals(job.log, [*job.setpoints, *job.measured], job.read)
+    if probe is None:  # ULog, bags, an MCAP without summary: estimated from what was read, before the work
+        _check_size(job, probe_signals(signals, len(job.setpoints)), rate_hz, len(axes), len(runs))
     sampled = sample_log(job.log, job.setpoints, job.measured, read=job.read, window=job.window, plant=plant,
-                         setpoint_mode=setpoint_mode, note=progress.info)
+                         setpoint_mode=setpoint_mode, note=progress.info, signals=signals)
     log, grid, named = sampled.log, sampled.grid, sampled.pairs
     frame, frame_reason = resolve_frame(job.frame, frame_axes, log.format.value,
                                         [s.selector for s in (*job.setpoints, *job.measured)], plant.name)
@@ -132,6 +151,7 @@ def run_replay_job(job: ReplayJob, *, command_line: Sequence[str] = (),
     progress.info(f"{plant.name}: {len(runs)} runs, {len(grid)} ticks at {rate:g} Hz, mode {job.mode.value}")
     if frame is not None:
         progress.info(f"frame: {describe_frame(frame)} ({frame_reason})")
+    at_stage("work")
     progress.stage("simulating")
     try:
         batch = plant.simulate(setpoints, grid.h0, runs, mode=job.mode, setpoint_mode=setpoint_mode,
@@ -149,21 +169,37 @@ def run_replay_job(job: ReplayJob, *, command_line: Sequence[str] = (),
         model["plant_params"] = plant.params_note(job.plant_params)
         progress.info(model["plant_params"])
     rows = [{**r, **model} for r in rows]
+    from ..io.atomic import output_set
+    from ..io.recovery import RECORD_NAME, comment_lines, recovery_record
+
+    record = recovery_record(log)  # what --recover lost, in every output
     written: list[Path] = []
-    if job.table is not None:
-        _write_table(job.table, rows, grid)
-        written.append(job.table)
-        progress.info(f"wrote {job.table}")
-    if job.rrd is not None:
-        progress.stage(f"writing {job.rrd}")
-        _write_rrd(job.rrd, plant, batch, named, frame, job.log.name)
-        written.append(job.rrd)
-        progress.info(f"wrote {job.rrd}")
-    if job.out is not None:
-        progress.stage(f"writing {job.out}")
-        _write_mcap(job, sampled, plant, runs, batch, rows, command_line, model, frame_reason)
-        written.append(job.out)
-        progress.info(f"wrote {job.out}")
+    with output_set():  # every output complete, then renamed together (or none)
+        if job.table is not None:
+            _write_table(job.table, rows, grid, comments=comment_lines(record))
+            at_stage("write")
+            written.append(job.table)
+        if job.rrd is not None or job.live is not None:
+            progress.stage(f"writing {job.rrd or 'to the viewer'}")
+            rrd_file = _file(job.rrd)
+            _write_rrd(job.rrd, plant, batch, named, frame, job.log.name,
+                       properties={RECORD_NAME: record} if record else None, live=job.live)
+            at_stage("write")
+            if rrd_file is not None:
+                written.append(rrd_file)
+        if job.out is not None:
+            progress.stage(f"writing {job.out}")
+            _write_mcap(job, sampled, plant, runs, batch, rows, command_line, model, frame_reason)
+            at_stage("write")
+            written.append(job.out)
+        if job.plot is not None:
+            progress.stage(f"drawing {job.plot}")
+            _write_plot(job.plot, plant, batch, named, frame,
+                        f"replay {job.log.name} ({batch.mode.value} mode)")
+            at_stage("write")
+            written.append(job.plot)
+    for p in written:
+        progress.info(f"wrote {p}")
     return ReplayReport(batch, setpoints, measured, rows, written, frame, frame_reason)
 
 
@@ -222,6 +258,11 @@ def _write_mcap(job: ReplayJob, sampled: Any, plant: Any, runs: Sequence[Run], b
         from ..io.rosbag_reader import bag_source
 
         source, records = bag_source(job.log, recover=job.read.recover)
+    from ..io.recovery import RECORD_NAME, recovery_record
+
+    record = recovery_record(log)
+    if record is not None and log.format is not LogFormat.MCAP:  # an MCAP input's: the writer's own
+        records = [*records, (RECORD_NAME, record)]
     with atomic_output(job.out) as tmp:
         write_augmented_mcap(
             tmp, channels, input_path=job.log if log.format is LogFormat.MCAP else None,
@@ -233,23 +274,33 @@ def _write_mcap(job: ReplayJob, sampled: Any, plant: Any, runs: Sequence[Run], b
 
 
 def _check_outputs(job: ReplayJob) -> None:
-    from ..exceptions import OutputError
-    from ..io.atomic import check_not_input
+    from ..io.atomic import OutputPath, check_outputs
 
-    for out in (job.out, job.rrd, job.table):
-        if out is not None:
-            check_not_input(out, [job.log])
-    if job.table is not None and job.table.suffix.lower() != ".csv":
-        raise OutputError("the metrics table must end in .csv", source=str(job.table))
-    if job.rrd is not None and job.rrd.suffix.lower() != ".rrd":
-        raise OutputError("the Rerun recording must end in .rrd", source=str(job.rrd))
-    if job.out is not None and job.out.suffix.lower() != ".mcap":
-        raise OutputError("the augmented log must end in .mcap", source=str(job.out))
+    check_outputs([OutputPath(job.table, "--table", (".csv",), "the metrics table"),
+                   OutputPath(_file(job.rrd), "--rrd", (".rrd",), "the Rerun recording"),
+                   OutputPath(job.out, "-o", (".mcap",), "the augmented log"),
+                   OutputPath(job.plot, "--plot", (".png", ".svg", ".html"), "the plot")], [job.log])
 
 
+def _file(rrd: Path | None) -> Path | None:
+    """``--rrd``'s file; None for none or ``-`` (stdout)."""
+    return None if rrd is None or str(rrd) == "-" else rrd
 
 
-def _write_table(path: Path, rows: list[dict[str, Any]], grid: Any = None) -> None:
+def _check_size(job: ReplayJob, probe: Any, rate_hz: float, axes: int, runs: int) -> None:
+    from .preflight import check_job_size
+
+    try:
+        size = job.log.stat().st_size if job.log.is_file() else 0
+    except OSError:
+        size = 0
+    check_job_size(probe, rate_hz=rate_hz, start_s=job.window.start_s, end_s=job.window.end_s, signals=axes,
+                   generators=runs, runs=runs, outputs=[p for p in (job.table, _file(job.rrd), job.out) if p],
+                   input_bytes=size, limits=job.limits, source=str(job.log))
+
+
+def _write_table(path: Path, rows: list[dict[str, Any]], grid: Any = None, *,
+                 comments: Sequence[str] = ()) -> None:
     import json
 
     from ..io.table_writer import write_table
@@ -258,17 +309,18 @@ def _write_table(path: Path, rows: list[dict[str, Any]], grid: Any = None) -> No
     write_table(path, [{**r, "gains": json.dumps(r["gains"], sort_keys=True),
                         "steps": json.dumps(r.get("steps", []), default=float).replace("NaN", "null"),
                         "undefined": json.dumps(r.get("undefined", {}), sort_keys=True), **window}
-                       for r in rows])
+                       for r in rows], comments=comments)
 
 
 _RUN_COLORS = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189),
                (140, 86, 75), (227, 119, 194), (188, 189, 34), (23, 190, 207)]
 
 
-def _write_rrd(path: Path, plant: Any, batch: SimBatch, named: dict, frame: Frame | None, name: str) -> None:
+def _write_rrd(path: Path | None, plant: Any, batch: SimBatch, named: dict, frame: Frame | None, name: str,
+               properties: dict[str, Any] | None = None, live: str | None = None) -> None:
     """The plots in the log's frame (beside the recorded signals); the 3-D view in the model's (z up)."""
     from ..io.atomic import atomic_output
-    from ..io.rerun_writer import Body3D, Panel, PanelGroup, Series, write_recording
+    from ..io.rerun_writer import Body3D, Panel, PanelGroup, Series, is_relative_clock, write_recording
 
     model_batch, batch = batch, batch_in_frame(batch, frame)
     in_frame = f", {frame.value} frame" if frame is not None else ""
@@ -315,9 +367,48 @@ def _write_rrd(path: Path, plant: Any, batch: SimBatch, named: dict, frame: Fram
                                         + ("; rate mode: position not controlled" if rate_mode else "") + ")",
                                         tuple(bd.path for bd in bodies), kind="3d"),))
         groups.insert(len(groups) if rate_mode else 0, view)
+    kw = {"bodies": bodies, "recording_name": f"replay {name} ({batch.mode.value} mode{in_frame})",
+          "properties": properties, "duration": is_relative_clock(int(t[0]) if len(t) else 0), "live": live}
+    file = _file(path)
+    if file is None:  # stdout or a viewer only: streamed, no file to rename
+        write_recording(path, series, groups, **kw)
+        return
+    with atomic_output(file) as tmp:
+        write_recording(tmp, series, groups, **kw)
+
+
+def _write_plot(path: Path, plant: Any, batch: SimBatch, named: dict, frame: Frame | None,
+                title: str) -> None:
+    """Per axis: the setpoint, the recorded state and every run's response, in the log's frame."""
+    from ..io.atomic import atomic_output
+    from ..io.plot_writer import Line, PlotPanel, write_plot
+
+    batch = batch_in_frame(batch, frame)
+    t0 = int(batch.t_ns[0]) if len(batch.t_ns) else 0
+    t = (np.asarray(batch.t_ns) - t0) / 1e9
+    panels = []
+    for axis, pair in named.items():
+        sp = pair.setpoint
+        lines = [Line("setpoint", (np.asarray(sp.t_ns) - t0) / 1e9, sp.values, (150, 150, 150), step=True)]
+        if pair.measured is not None:
+            m = pair.measured
+            lines.append(Line("recorded", (np.asarray(m.t_ns) - t0) / 1e9, m.values, (230, 170, 0),
+                              dashed=True))
+        for b, run in enumerate(batch.runs):
+            lines.append(Line(run.label, t, batch.run(b)[plant.response(axis)],
+                              _RUN_COLORS[b % len(_RUN_COLORS)]))
+        where = f", {frame.value} frame" if frame is not None else ""
+        panels.append(PlotPanel(f"{axis}: setpoint, recorded and simulated ({batch.mode.value} mode{where})",
+                                f"{axis} [{_unit(axis)}]", lines))
     with atomic_output(path) as tmp:
-        write_recording(tmp, series, groups, bodies=bodies,
-                        recording_name=f"replay {name} ({batch.mode.value} mode{in_frame})")
+        write_plot(tmp, panels, title=title, suffix=path.suffix)
+
+
+def _unit(axis: str) -> str:
+    """The unit of a plant axis: rad for angles, rad/s for rates, m for positions."""
+    if axis.endswith("_rate"):
+        return "rad/s"
+    return "m" if axis in ("x", "y", "z") else "rad"
 
 
 def _quaternion_xyzw(roll: np.ndarray, pitch: np.ndarray, yaw: np.ndarray) -> np.ndarray:
