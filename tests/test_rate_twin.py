@@ -278,3 +278,17 @@ def test_real_bench_log_is_never_armed_and_its_motors_were_off(tmp_path: Path,
     for i, a in enumerate(report["axes"]):
         assert a["command_used"] and a["streams"]["command"] == f"actuator_controls_0.control[{i}]"
         assert a["streams"]["measured"] == f"vehicle_attitude.{a['axis']}speed"
+
+
+def test_fit_checks_its_outputs_before_reading(tmp_path: Path, capsys: pytest.CaptureFixture,
+                                               monkeypatch: pytest.MonkeyPatch) -> None:
+    import mcs_replay.io.readers as readers
+
+    def never(*_a: object, **_k: object) -> None:
+        raise AssertionError("the log was read")
+
+    monkeypatch.setattr(readers, "read_signals", never)
+    code, _, err = cli_in_process(capsys, "fit", str(SITL), "--plant", "quadrotor-rate", "-o",
+                                  str(tmp_path / "t.toml"), "--rrd", str(tmp_path / "nodir" / "x.rrd"))
+    assert_one_line_error(code, err, "nodir")
+    assert not (tmp_path / "t.toml").exists()

@@ -9,8 +9,9 @@ from typing import Annotated, Any
 import typer
 
 from ..io import ReadOptions
+from ..jobs.preflight import DEFAULT_LIMITS, JobLimits
 from ..ticks import Window
-from .common import QuietOpt, Stages, console, fmt, signal_specs
+from .common import QuietOpt, Stages, console, fmt, preflight, signal_specs
 from .config import log_command
 
 __all__ = ["fit"]
@@ -75,6 +76,7 @@ def fit(
         help="A TOML file: the fit's start and the values of the parameters held.")] = None,
     segment: Annotated[float, typer.Option(
         "--segment", metavar="S", help="helicopter: length of a multiple-shooting segment, s.")] = 0.25,
+    limits: JobLimits = DEFAULT_LIMITS,
     quiet: QuietOpt = False,
 ) -> None:
     """Identify a plant from a log: the helicopter's parameters, or your multicopter's rate-loop twin.
@@ -85,8 +87,13 @@ def fit(
     """
     from ..exceptions import SpecError
 
+    twin = plant == "quadrotor-rate"
+    preflight([log], [("-o", out, (".toml",)), ("--json", json_out if twin else None, (".json",)),
+                      ("--rrd", rrd if twin else None, (".rrd",))],
+              read=read, window=window, limits=limits, signals=3 if twin else 2, generators=1,
+              runs=1, plant_rate_hz=250.0 if twin else None)
     stages = Stages(quiet)
-    if plant == "quadrotor-rate":
+    if twin:
         from ..jobs.twin import TwinFitJob, run_twin_fit_job
 
         job = TwinFitJob(log=log, axes=tuple(a.strip() for a in axes.split(",") if a.strip()),
@@ -95,10 +102,10 @@ def fit(
                          px4_params=Path(params) if params else None, plant_params=plant_params, out=out,
                          json_out=json_out, rrd=rrd, read=read, window=window)
         try:
-            twin = run_twin_fit_job(job, progress=stages)
+            result = run_twin_fit_job(job, progress=stages)
         finally:
             stages.close()
-        _print_twin(log.name, twin)
+        _print_twin(log.name, result)
         return
     from ..jobs.fit import FitJob, run_fit_job
     from ..jobs.tune import parse_param_names
