@@ -661,3 +661,22 @@ def test_replay_plot_draws_every_run(capsys, tmp_path):
     assert code == 0, err
     text = out.read_text()
     assert "angle [rad]" in text and "recorded" in text and "conventional" in text and "mcs" in text
+
+
+def test_sweep_and_tune_check_their_outputs_before_reading(tmp_path, capsys, monkeypatch) -> None:
+    """The preflight of the commands with several logs: a missing folder is refused before any log is read."""
+    import mcs_replay.io.readers as readers
+    from tests.conftest import assert_one_line_error, cli_in_process
+
+    def never(*_a, **_k):
+        raise AssertionError("a log was read")
+
+    monkeypatch.setattr(readers, "read_signals", never)
+    heli = Path(__file__).resolve().parents[1] / "samples" / "helicopter_telemetry.csv"
+    code, _, err = cli_in_process(capsys, "sweep", str(heli), "-s", "setpoint", "-f", "mcs:ratio=0.1|0.2",
+                                  "--table", str(tmp_path / "t.csv"), "--rrd", str(tmp_path / "nodir" / "s.rrd"))
+    assert_one_line_error(code, err, "nodir")
+    code, _, err = cli_in_process(capsys, "tune", str(heli), "-s", "setpoint", "--plant", "helicopter",
+                                  "--params", "kp", "--json", str(tmp_path / "nodir" / "t.json"))
+    assert_one_line_error(code, err, "nodir")
+    assert not (tmp_path / "t.csv").exists()

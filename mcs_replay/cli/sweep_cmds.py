@@ -8,6 +8,7 @@ from typing import Annotated, Any
 import typer
 
 from ..io import ReadOptions
+from ..jobs.preflight import DEFAULT_LIMITS, JobLimits
 from ..ticks import Window
 from .common import (
     CompareOpt,
@@ -25,6 +26,7 @@ from .common import (
     compare_mode,
     console,
     fmt,
+    preflight,
     signal_specs,
     step_detection,
 )
@@ -104,6 +106,7 @@ def sweep(
         "--plot", metavar="FILE.png", show_default="not written",
         help="A PNG of the Pareto front, one panel per axis (needs matplotlib: pip install "
         "'mcs-replay[plot]').")] = None,
+    limits: JobLimits = DEFAULT_LIMITS,
     quiet: Annotated[bool, typer.Option(
         "--quiet", "-q", help="No progress on stderr (there is a progress bar when stderr is a terminal, "
         "plain lines otherwise).")] = False,
@@ -116,6 +119,12 @@ def sweep(
     from ..jobs.sweep import SweepJob, parse_pareto, run_sweep_job
     from ..sim import parse_noise
 
+    n_settings = _grid_size(grids)
+    preflight(list(logs), [("--table", table, (".csv", ".parquet")),
+                           ("--summary", summary, (".csv", ".parquet")),
+                           ("--rrd", rrd, (".rrd",)), ("--plot", plot, (".png",))],
+              read=read, window=window, limits=limits, signals=len(setpoint or []) or 1,
+              generators=n_settings, runs=n_settings if plant is not None else 0)
     job = SweepJob(
         logs=list(logs), setpoints=signal_specs(setpoint), measured=signal_specs(measured), grids=list(grids),
         plant=plant, setpoint_mode=setpoint_mode, frame=parse_frame(frame), kinematics=kinematics,
@@ -143,6 +152,17 @@ def sweep(
     if report.skipped:
         n = len(report.skipped) + len(report.logs)
         typer.echo(f"mcs-replay: warning: {len(report.skipped)} of {n} logs skipped (--keep-going)", err=True)
+
+
+def _grid_size(grids: list[str]) -> int:
+    """The number of settings the grids expand to (1 if they do not parse: the job says why)."""
+    from ..exceptions import McsReplayError
+    from ..jobs.sweep_grid import expand_grids, parse_grid_spec
+
+    try:
+        return max(1, len(expand_grids([parse_grid_spec(g) for g in grids])))
+    except McsReplayError:
+        return 1
 
 
 def _print_best(report: Any) -> None:

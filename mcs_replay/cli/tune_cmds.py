@@ -8,6 +8,7 @@ from typing import Annotated, Any
 import typer
 
 from ..io import ReadOptions
+from ..jobs.preflight import DEFAULT_LIMITS, JobLimits
 from ..ticks import Window
 from .common import (
     CompareOpt,
@@ -26,6 +27,7 @@ from .common import (
     compare_mode,
     console,
     fmt,
+    preflight,
     signal_specs,
     step_detection,
 )
@@ -77,6 +79,7 @@ def tune(
         "--cluster", metavar="tcp://HOST:PORT", show_default="this process",
         help="Split each population across the workers of this Dask "
         "scheduler (pip install 'mcs-replay[cluster]'); the logs' setpoints are sent to them.")] = None,
+    limits: JobLimits = DEFAULT_LIMITS,
     quiet: QuietOpt = False,
 ) -> None:
     """Tune gains and generator parameters with a particle swarm (pymoo PSO) to minimize a metric.
@@ -92,6 +95,8 @@ def tune(
     mode = compare_mode(compare)
     if json_out is not None and json_out.suffix.lower() != ".json":
         raise OutputError("the history goes to a .json file", source=str(json_out))
+    preflight(list(logs), [("--json", json_out, (".json",))], read=read, window=window, limits=limits,
+              signals=len(setpoint or []) or 1, generators=particles, runs=particles)
     job = TuneJob(
         logs=list(logs), setpoints=signal_specs(setpoint), measured=signal_specs(measured), plant=plant,
         params=parse_param_names(params), run=run, bounds=parse_bounds(bounds), metric=metric, budget=budget,
