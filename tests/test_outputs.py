@@ -674,7 +674,8 @@ def test_sweep_and_tune_check_their_outputs_before_reading(tmp_path, capsys, mon
     monkeypatch.setattr(readers, "read_signals", never)
     heli = Path(__file__).resolve().parents[1] / "samples" / "helicopter_telemetry.csv"
     code, _, err = cli_in_process(capsys, "sweep", str(heli), "-s", "setpoint", "-f", "mcs:ratio=0.1|0.2",
-                                  "--table", str(tmp_path / "t.csv"), "--rrd", str(tmp_path / "nodir" / "s.rrd"))
+                                  "--table", str(tmp_path / "t.csv"),
+                                  "--rrd", str(tmp_path / "nodir" / "s.rrd"))
     assert_one_line_error(code, err, "nodir")
     code, _, err = cli_in_process(capsys, "tune", str(heli), "-s", "setpoint", "--plant", "helicopter",
                                   "--params", "kp", "--json", str(tmp_path / "nodir" / "t.json"))
