@@ -60,8 +60,9 @@ def test_every_numeric_field_of_the_ros2_logs(path: Path) -> None:
     if not path.exists():
         pytest.skip(f"{path} not present")
     fields = _cdr_fields(path)
-    if not fields:
-        pytest.skip(f"{path.name}: no numeric ROS 2 field")
+    if not fields:  # (rosbag2's service-events bag): nothing numeric to select; its channels are still listed
+        assert log_info(path)["channels"], path.name
+        return
     for k in range(0, len(fields), 12):  # a few at a time: one failing path would fail the others
         _same(path, fields[k:k + 12])
 
