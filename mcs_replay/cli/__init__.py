@@ -8,7 +8,7 @@ registers its commands on :data:`app` when imported here.
 
 from __future__ import annotations
 
-from . import filter_cmds, fit_cmd, init_cmd, replay_cmds, sweep_cmds, tune_cmds  # noqa: F401 - importing registers the commands
+from . import export_cmd, filter_cmds, fit_cmd, init_cmd, replay_cmds, sweep_cmds, tune_cmds  # noqa: F401 - importing registers the commands
 from .app import app, main
 
 __all__ = ["app", "main"]
