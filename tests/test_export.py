@@ -31,7 +31,13 @@ import pytest
 
 from mcs_replay.export import class_name, export_code, op_counts, program_for
 from mcs_replay.export.programs import evaluate, kernel_output
-from mcs_replay.export.vectors import SAMPLE_SETPOINTS, log_vectors, peak_relative_error, read_vectors
+from mcs_replay.export.vectors import (
+    SAMPLE_SETPOINTS,
+    log_vectors,
+    peak_relative_error,
+    read_vectors,
+    write_vectors,
+)
 from mcs_replay.filters import mcs_reference
 from mcs_replay.signals import parse_signal_spec
 from mcs_replay.spec import parse_filter_spec
@@ -42,8 +48,9 @@ IN_CI = os.environ.get("MCS_REPLAY_CI") == "1"
 GCC = shutil.which("gcc")
 NODE = shutil.which("node")
 TS = Path(__file__).resolve().parent / "ts"
-HAVE_MP_WASM = NODE is not None and (TS / "node_modules" / "@micropython" /
-                                     "micropython-webassembly-pyscript").is_dir()
+HAVE_MP_WASM = (
+    NODE is not None and (TS / "node_modules" / "@micropython" / "micropython-webassembly-pyscript").is_dir()
+)
 HAVE_MPY_CROSS = importlib.util.find_spec("mpy_cross") is not None
 
 RATE = 250.0
@@ -63,11 +70,14 @@ def need(ok: bool, what: str) -> None:
 def sample_x() -> dict[str, np.ndarray]:
     """Each sample log's setpoint on the grid at RATE (the same for every spec)."""
     prog = program_for(parse_filter_spec("bd"), RATE)
-    return {f"{f} {s}": log_vectors(prog, {}, SAMPLES / f, parse_signal_spec(s)).x for f, s in SAMPLE_SETPOINTS}
+    return {
+        f"{f} {s}": log_vectors(prog, {}, SAMPLES / f, parse_signal_spec(s)).x for f, s in SAMPLE_SETPOINTS
+    }
 
 
 # ------------------------------------------------------------------------------------------------
 # the program itself (no compiler): known answers
+
 
 def test_the_mcs_program_is_algorithm_1():
     x = np.concatenate([np.zeros(5), np.ones(200), 0.3 * np.ones(50)])
@@ -80,8 +90,10 @@ def test_the_mcs_program_is_algorithm_1():
 
 
 def test_operation_counts():
-    counts = {s: op_counts(program_for(parse_filter_spec(s), RATE)) for s in ("mcs", "bd", "fd", "cf2",
-                                                                               "cf2:hold=1")}
+    counts = {
+        s: op_counts(program_for(parse_filter_spec(s), RATE))
+        for s in ("mcs", "bd", "fd", "cf2", "cf2:hold=1")
+    }
     assert counts["mcs"] == {"mul": 6, "add": 5, "div": 0}
     assert counts["bd"] == {"mul": 3, "add": 3, "div": 0}
     assert counts["fd"] == {"mul": 6, "add": 5, "div": 0}
@@ -105,11 +117,20 @@ def test_class_names():
 
 def test_the_header_names_the_setting_and_the_equations():
     text = export_code(parse_filter_spec("mcs:ratio=0.06"), RATE, "c", bench=False).text
-    for line in ("Rate: 250.0 Hz, h0 = 0.004 s", "ratio = 0.06", "h = 0.06666666666666667",
-                 "eqs. (10)-(13)", "eq. (15)/(16)", "eq. (17)/(18)", "eq. (20)/(21)",
-                 "6 multiplies, 5 adds, 0 divisions", "typedef struct {", "} mcs_state;",
-                 "static inline void mcs_init(mcs_state *s, double q0)",
-                 "static inline void mcs_step(mcs_state *s, double x, double *q, double *qd, double *qdd)"):
+    for line in (
+        "Rate: 250.0 Hz, h0 = 0.004 s",
+        "ratio = 0.06",
+        "h = 0.06666666666666667",
+        "eqs. (10)-(13)",
+        "eq. (15)/(16)",
+        "eq. (17)/(18)",
+        "eq. (20)/(21)",
+        "6 multiplies, 5 adds, 0 divisions",
+        "typedef struct {",
+        "} mcs_state;",
+        "static inline void mcs_init(mcs_state *s, double q0)",
+        "static inline void mcs_step(mcs_state *s, double x, double *q, double *qd, double *qdd)",
+    ):
         assert line in text, line
     assert "malloc" not in text and "#include" not in text
 
@@ -150,8 +171,11 @@ def compile_header(tmp: Path, header: Path, prefix: str, single: bool) -> Path:
     real = "float" if single else "double"
     (tmp / "driver.c").write_text(DRIVER.replace("PREFIX", prefix).replace("REAL", real))
     exe = tmp / "driver"
-    proc = subprocess.run([GCC, "-std=c99", "-Wall", "-Wextra", "-Werror", "-O2", "-o", str(exe),
-                           str(tmp / "driver.c")], capture_output=True, text=True)
+    proc = subprocess.run(
+        [GCC, "-std=c99", "-Wall", "-Wextra", "-Werror", "-O2", "-o", str(exe), str(tmp / "driver.c")],
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 0, proc.stderr
     return exe
 
@@ -162,29 +186,33 @@ def run_driver(exe: Path, vectors: Path) -> np.ndarray:
 
 
 def write_sample_vectors(tmp: Path, spec: str) -> list[Path]:
-    """Every sample log's vectors, written by the CLI (``export --vectors``)."""
+    """Every sample log's vectors: the PX4 hops' written by the CLI (``export --vectors``), the others by
+    the same functions called here (the CLI's path is the one under test; reading is not)."""
+    fs = parse_filter_spec(spec)
+    prog = program_for(fs, RATE)
     paths = []
     for i, (f, sel) in enumerate(SAMPLE_SETPOINTS):
         p = tmp / f"v{i}.csv"
-        run_cli("export", spec, "--rate", f"{RATE:g}", "-o", str(tmp / f"junk{i}.h"), "--vectors", str(p),
-                "--log", str(SAMPLES / f), "-s", sel, check=True)
+        if f == "px4_quad_hops.ulg":
+            run_cli("export", spec, "--rate", f"{RATE:g}", "--no-bench", "-o", str(tmp / f"junk{i}.h"),
+                    "--vectors", str(p), "--log", str(SAMPLES / f), "-s", sel, check=True)
+        else:
+            write_vectors(p, log_vectors(prog, fs.params, SAMPLES / f, parse_signal_spec(sel)))
         paths.append(p)
     return paths
 
 
 @pytest.fixture(scope="module")
 def vectors_by_spec(tmp_path_factory) -> dict[str, list[Path]]:
-    out = {}
-    for spec in ("mcs:ratio=0.06", "fd", "cf2", "bd"):
-        out[spec] = write_sample_vectors(tmp_path_factory.mktemp("vec"), spec)
-    return out
+    return {spec: write_sample_vectors(tmp_path_factory.mktemp("vec"), spec)
+            for spec in ("mcs:ratio=0.06", "fd", "cf2", "bd")}
 
 
 def test_vectors_are_the_kernel(vectors_by_spec, sample_x):
     fs = parse_filter_spec("mcs:ratio=0.06")
     prog = program_for(fs, RATE)
     paths = vectors_by_spec["mcs:ratio=0.06"]
-    for p, (name, x) in zip(paths, sample_x.items(), strict=True):
+    for p, x in zip(paths, sample_x.values(), strict=True):
         v = read_vectors(p)
         np.testing.assert_array_equal(v.x, x)
         want = kernel_output(prog, fs.params, x)
@@ -199,6 +227,7 @@ def test_c_double_equals_the_kernel_on_every_sample_log(spec, vectors_by_spec, t
     need(GCC is not None, "gcc not found: the exported C cannot be compiled")
     header = tmp_path / "gen_out.h"
     run_cli("export", spec, "--rate", f"{RATE:g}", "--lang", "c", "-o", str(header), check=True)
+    assert re.search(r"Measured: [0-9.e+-]+ ns per step \(\S+ -std=c99 -O2", header.read_text())
     name = parse_filter_spec(spec).name
     exe = compile_header(tmp_path, header, name, single=False)
     for vec in vectors_by_spec[spec]:
@@ -206,6 +235,9 @@ def test_c_double_equals_the_kernel_on_every_sample_log(spec, vectors_by_spec, t
         got = run_driver(exe, vec)
         err = peak_relative_error(got, v.out)
         assert max(err.values()) <= TOL, (vec.name, err)
+        if spec in ("mcs:ratio=0.06", "cf2"):  # the kernel's own operations: the same bits
+            for g, w in zip(got, v.out, strict=True):
+                np.testing.assert_array_equal(g, w)
 
 
 def stated_bound(text: str) -> dict[str, float]:
@@ -218,7 +250,8 @@ def stated_bound(text: str) -> dict[str, float]:
 def test_c_single_within_its_stated_bound(spec, vectors_by_spec, tmp_path):
     need(GCC is not None, "gcc not found: the exported C cannot be compiled")
     header = tmp_path / "gen_single.h"
-    run_cli("export", spec, "--rate", f"{RATE:g}", "--float", "single", "-o", str(header), check=True)
+    run_cli("export", spec, "--rate", f"{RATE:g}", "--float", "single", "--no-bench", "-o", str(header),
+            check=True)
     text = header.read_text()
     assert "double" not in text.split("#ifndef")[1], "--float single: float throughout"
     bound = stated_bound(text)
@@ -238,20 +271,38 @@ def test_c_single_within_its_stated_bound(spec, vectors_by_spec, tmp_path):
 
 def test_c_prefix_and_two_headers_in_one_unit(tmp_path):
     need(GCC is not None, "gcc not found: the exported C cannot be compiled")
-    run_cli("export", "mcs", "--rate", "100", "--prefix", "roll_ref", "-o", str(tmp_path / "a.h"), check=True)
-    run_cli("export", "cf2", "--rate", "100", "--prefix", "pitch_ref", "-o", str(tmp_path / "b.h"), check=True)
-    (tmp_path / "m.c").write_text('#include "a.h"\n#include "b.h"\n#include "a.h"\nint main(void){roll_ref_state a;'
-                                  "pitch_ref_state b; double q, qd, qdd; roll_ref_init(&a, 0.0); pitch_ref_init(&b, 0.0);"
-                                  "roll_ref_step(&a, 1.0, &q, &qd, &qdd); pitch_ref_step(&b, q, &q, &qd, &qdd);"
-                                  "return q > 0.0 ? 0 : 1;}\n")
-    proc = subprocess.run([GCC, "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2", "-o",
-                           str(tmp_path / "m"), str(tmp_path / "m.c")], capture_output=True, text=True)
+    for spec, prefix, name in (("mcs", "roll_ref", "a.h"), ("cf2", "pitch_ref", "b.h")):
+        run_cli("export", "--no-bench", spec, "--rate", "100", "--prefix", prefix, "-o", str(tmp_path / name),
+                check=True)
+    (tmp_path / "m.c").write_text(
+        '#include "a.h"\n#include "b.h"\n#include "a.h"\nint main(void){roll_ref_state a;'
+        "pitch_ref_state b; double q, qd, qdd; roll_ref_init(&a, 0.0); pitch_ref_init(&b, 0.0);"
+        "roll_ref_step(&a, 1.0, &q, &qd, &qdd); pitch_ref_step(&b, q, &q, &qd, &qdd);"
+        "return q > 0.0 ? 0 : 1;}\n"
+    )
+    proc = subprocess.run(
+        [
+            GCC,
+            "-std=c99",
+            "-Wall",
+            "-Wextra",
+            "-Werror",
+            "-pedantic",
+            "-O2",
+            "-o",
+            str(tmp_path / "m"),
+            str(tmp_path / "m.c"),
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 0, proc.stderr
     assert subprocess.run([str(tmp_path / "m")]).returncode == 0
 
 
 # ------------------------------------------------------------------------------------------------
 # MicroPython
+
 
 def load_module(path: Path):
     spec = importlib.util.spec_from_file_location(path.stem, path)
@@ -269,11 +320,13 @@ def run_class(cls, x: np.ndarray) -> np.ndarray:
     return y
 
 
-@pytest.mark.parametrize("spec", SPECS)
-def test_micropython_module_under_cpython(spec, sample_x, tmp_path):
+@pytest.mark.parametrize("spec, native", [(s, False) for s in SPECS] + [("mcs:ratio=0.06", True)])
+def test_micropython_module_under_cpython(spec, native, sample_x, tmp_path):
     fs = parse_filter_spec(spec)
     path = tmp_path / f"{fs.name}_gen.py"
-    run_cli("export", spec, "--rate", f"{RATE:g}", "--lang", "micropython", "-o", str(path), check=True)
+    run_cli("export", spec, "--rate", f"{RATE:g}", "--lang", "micropython", "-o", str(path),
+            *(["--native"] if native else []), check=True)
+    assert ("@micropython.native" in path.read_text()) == native
     cls = getattr(load_module(path), class_name(fs.name))
     prog = program_for(fs, RATE)
     for name, x in sample_x.items():
@@ -307,8 +360,13 @@ def test_micropython_module_in_real_micropython(spec, sample_x, tmp_path):
     data = "#".join(" ".join(repr(float(v)) for v in x) for x in sample_x.values())
     program = path.read_text() + MP_DRIVER.format(data=data, cls=class_name(fs.name))
     (tmp_path / "prog.py").write_text(program)
-    proc = subprocess.run([NODE, str(TS / "run_micropython.mjs"), str(tmp_path / "prog.py")], capture_output=True,
-                          text=True, timeout=600, cwd=TS)
+    proc = subprocess.run(
+        [NODE, str(TS / "run_micropython.mjs"), str(tmp_path / "prog.py")],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        cwd=TS,
+    )
     assert proc.returncode == 0, proc.stderr
     blocks = [b for b in proc.stdout.split("#") if b.strip()]
     assert len(blocks) == len(sample_x)
@@ -326,8 +384,18 @@ def test_mpy_cross_compiles_the_module(native, tmp_path):
 
     for spec in ("mcs:ratio=0.06", "fd", "cf2:hold=1", "bd"):
         path = tmp_path / "gen.py"
-        run_cli("export", spec, "--rate", "250", "--lang", "micropython", "-o", str(path),
-                *(["--native"] if native else []), check=True)
+        run_cli(
+            "export",
+            spec,
+            "--rate",
+            "250",
+            "--lang",
+            "micropython",
+            "-o",
+            str(path),
+            *(["--native"] if native else []),
+            check=True,
+        )
         args = (["-march=armv7emsp"] if native else []) + ["-o", str(tmp_path / "gen.mpy"), str(path)]
         proc = mpy_cross.run(*args, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
         _, errs = proc.communicate(timeout=120)
@@ -339,75 +407,118 @@ def test_mpy_cross_compiles_the_module(native, tmp_path):
 # ------------------------------------------------------------------------------------------------
 # --from, refusals
 
+
 def test_from_a_real_sweep_table(tmp_path):
     table = tmp_path / "sweep.csv"
-    run_cli("sweep", str(SAMPLES / "helicopter_telemetry.csv"), "-s", "setpoint", "-m", "angle",
-            "-f", "mcs:ratio=0.05|0.2|0.4", "-f", "fd:tau=0.002|0.01", "--metric", "rms_qd", "--table", str(table),
-            check=True)
-    out = run_cli("export", "--from", str(table), "--metric", "rms_qd", check=True).stdout
+    run_cli(
+        "sweep",
+        str(SAMPLES / "helicopter_telemetry.csv"),
+        "-s",
+        "setpoint",
+        "-m",
+        "angle",
+        "-f",
+        "mcs:ratio=0.05|0.2|0.4",
+        "-f",
+        "fd:tau=0.002|0.01",
+        "--metric",
+        "rms_qd",
+        "--table",
+        str(table),
+        check=True,
+    )
+    out = run_cli("export", "--no-bench", "--from", str(table), "--metric", "rms_qd", check=True).stdout
     # the sweep's own ranking: rms_qd falls with the ratio; the sample's rate is its 200 Hz
     assert "Generator: mcs:ratio=0.05 " in out and "Rate: 200.0 Hz" in out
     assert "setting mcs[ratio=0.05], best mean rms_qd" in out
-    direct = run_cli("export", "mcs:ratio=0.05", "--rate", "200", check=True).stdout
+    direct = run_cli("export", "--no-bench", "mcs:ratio=0.05", "--rate", "200", check=True).stdout
     body = lambda t: t.split("#ifndef")[1]  # noqa: E731
     assert body(out) == body(direct)
 
 
 def test_from_a_table_known_answer(tmp_path):
     table = tmp_path / "t.csv"
-    table.write_text("log,setting,filter,axis,ratio,wn,zeta,hold,rate_hz,istae,gains\n"
-                     "a.csv,mcs[ratio=0.1],mcs,angle,0.1,,,,100.0,2.0,{}\n"
-                     "b.csv,mcs[ratio=0.1],mcs,angle,0.1,,,,100.0,4.0,{}\n"
-                     "a.csv,cf2[wn=12],cf2,angle,,12.0,0.9,1.0,100.0,2.5,\"{\"\"kp\"\": 40}\"\n"
-                     "b.csv,cf2[wn=12],cf2,angle,,12.0,0.9,1.0,100.0,2.9,\"{\"\"kp\"\": 40}\"\n"
-                     "a.csv,bd,bd,angle,,,,,100.0,nan,{}\n")
+    table.write_text(
+        "log,setting,filter,axis,ratio,wn,zeta,hold,rate_hz,istae,gains\n"
+        "a.csv,mcs[ratio=0.1],mcs,angle,0.1,,,,100.0,2.0,{}\n"
+        "b.csv,mcs[ratio=0.1],mcs,angle,0.1,,,,100.0,4.0,{}\n"
+        'a.csv,cf2[wn=12],cf2,angle,,12.0,0.9,1.0,100.0,2.5,"{""kp"": 40}"\n'
+        'b.csv,cf2[wn=12],cf2,angle,,12.0,0.9,1.0,100.0,2.9,"{""kp"": 40}"\n'
+        "a.csv,bd,bd,angle,,,,,100.0,nan,{}\n"
+    )
     out = run_cli("export", "--from", str(table), "--lang", "micropython", check=True).stdout
     assert "Generator: cf2:wn=12,zeta=0.9,hold=1 " in out and "Rate: 100.0 Hz" in out
     assert "best mean istae = 2.7 over 2 row(s)" in out and '{"kp": 40}' in out
-    out = run_cli("export", "--from", str(table), "--rate", "250", check=True).stdout
+    out = run_cli("export", "--no-bench", "--from", str(table), "--rate", "250", check=True).stdout
     assert "Rate: 250.0 Hz" in out and "measured at 100 Hz" in out
 
 
 def test_from_a_tune_result_and_a_session(tmp_path):
     tune = tmp_path / "tune.json"
-    tune.write_text(json.dumps({"metric": "istae", "best": {"spec": "mcs:ratio=0.284576,kp=98.3699,kd=16.5293",
-                                                            "value": 0.24}}))
-    out = run_cli("export", "--from", str(tune), "--rate", "200", check=True).stdout
+    tune.write_text(
+        json.dumps(
+            {"metric": "istae", "best": {"spec": "mcs:ratio=0.284576,kp=98.3699,kd=16.5293", "value": 0.24}}
+        )
+    )
+    out = run_cli("export", "--no-bench", "--from", str(tune), "--rate", "200", check=True).stdout
     assert "Generator: mcs:ratio=0.284576 " in out and "kp=98.3699, kd=16.5293 (the controller's" in out
     proc = run_cli("export", "--from", str(tune))
     assert_one_line_error(proc.returncode, proc.stderr, "--rate", "tune.json")
     session = tmp_path / "s.toml"
     session.write_text('rate = 400\nfilter = ["cf2:wn=15"]\n')
-    out = run_cli("export", "--from", str(session), check=True).stdout
+    out = run_cli("export", "--no-bench", "--from", str(session), check=True).stdout
     assert "Generator: cf2:wn=15 " in out and "Rate: 400.0 Hz" in out
     session.write_text('filter = ["cf2:wn=15", "mcs"]\n')
     proc = run_cli("export", "--from", str(session), "--rate", "100")
     assert_one_line_error(proc.returncode, proc.stderr, "2 generators", "s.toml")
 
 
-@pytest.mark.parametrize("spec, words", [("levant", "sliding-mode"), ("ruckig", "Ruckig"), ("sg", "FIR"),
-                                         ("mcs:ratio=1.5", "outside (0, 1)"), ("nope", "unknown filter")])
+@pytest.mark.parametrize(
+    "spec, words",
+    [
+        ("levant", "sliding-mode"),
+        ("ruckig", "Ruckig"),
+        ("sg", "FIR"),
+        ("mcs:ratio=1.5", "outside (0, 1)"),
+        ("nope", "unknown filter"),
+    ],
+)
 def test_refusals_are_one_line(spec, words):
     proc = run_cli("export", spec, "--rate", "250")
     assert_one_line_error(proc.returncode, proc.stderr, words)
 
 
-@pytest.mark.parametrize("args, words", [
-    (["mcs"], "--rate"),
-    (["mcs", "--rate", "250", "--float", "single", "--lang", "micropython"], "--float single is for C"),
-    (["mcs", "--rate", "250", "--prefix", "9x"], "not a C identifier"),
-    (["mcs", "--rate", "250", "-o", "x.py"], "ends in .h"),
-    (["mcs", "--rate", "250", "--vectors", "v.csv"], "--log"),
-    (["--rate", "250"], "SPEC or --from"),
-])
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        (["mcs"], "--rate"),
+        (["mcs", "--rate", "250", "--float", "single", "--lang", "micropython"], "--float single is for C"),
+        (["mcs", "--rate", "250", "--prefix", "9x"], "not a C identifier"),
+        (["mcs", "--rate", "250", "-o", "x.py"], "ends in .h"),
+        (["mcs", "--rate", "250", "--vectors", "v.csv"], "--log"),
+        (["--rate", "250"], "SPEC or --from"),
+    ],
+)
 def test_bad_options_are_one_line(args, words, tmp_path):
     proc = run_cli("export", *args, cwd=tmp_path)
     assert_one_line_error(proc.returncode, proc.stderr, words)
 
 
 def test_bad_vectors_log_names_the_file(tmp_path):
-    proc = run_cli("export", "mcs", "--rate", "250", "-o", str(tmp_path / "m.h"), "--vectors",
-                   str(tmp_path / "v.csv"), "--log", str(SAMPLES / "helicopter_telemetry.csv"), "-s", "nosuch")
+    proc = run_cli(
+        "export",
+        "mcs",
+        "--rate",
+        "250",
+        "-o",
+        str(tmp_path / "m.h"),
+        "--vectors",
+        str(tmp_path / "v.csv"),
+        "--log",
+        str(SAMPLES / "helicopter_telemetry.csv"),
+        "-s",
+        "nosuch",
+    )
     assert_one_line_error(proc.returncode, proc.stderr, "helicopter_telemetry.csv", "nosuch")
 
 

@@ -19,43 +19,108 @@ __all__ = ["export"]
 @app.command("export")
 @log_options()
 def export(
-    spec: Annotated[str | None, typer.Argument(
-        metavar="[SPEC]", show_default="from --from",
-        help="The generator setting, as the other commands take it: mcs:ratio=0.06, fd:tau=0.02,tau2=0.99, "
-        "cf2:wn=20,zeta=0.9,hold=1, bd.")] = None,
-    lang: Annotated[str, typer.Option(
-        "--lang", metavar="c|micropython",
-        help="c: one C99 header (static inline PREFIX_init/PREFIX_step); micropython: one module with a "
-        "class PREFIX in CamelCase, step(x) -> (q, qd, qdd).")] = "c",
-    out: Annotated[Path | None, typer.Option(
-        "-o", "--out", show_default="stdout", help="The file to write (.h for C, .py for MicroPython).")] = None,
-    prefix: Annotated[str | None, typer.Option(
-        "--prefix", metavar="NAME", show_default="the generator's name",
-        help="The name of the type and functions (C), or of the class in CamelCase (MicroPython).")] = None,
-    precision: Annotated[str, typer.Option(
-        "--float", metavar="double|single",
-        help="C only: single writes float throughout and states the worst error against double "
-        "measured on the sample logs.")] = "double",
-    native: Annotated[bool, typer.Option(
-        "--native", help="MicroPython only: decorate step with @micropython.native.")] = False,
-    from_file: Annotated[Path | None, typer.Option(
-        "--from", metavar="FILE", show_default="SPEC",
-        help="Take the setting from a sweep --table (CSV/Parquet: the best by --metric), a tune --json "
-        "result (its best) or a session file (its one filter or run, and its rate).")] = None,
-    metric: Annotated[str | None, typer.Option(
-        "--metric", show_default="istae closed loop, rms_error open loop",
-        help="With --from TABLE: the metric the best setting is chosen by (mean over its rows).")] = None,
-    axis: Annotated[str | None, typer.Option(
-        "--axis", show_default="every axis", help="With --from TABLE: rank on this axis's rows only.")] = None,
-    vectors: Annotated[Path | None, typer.Option(
-        "--vectors", metavar="FILE.csv", show_default="not written",
-        help="Write test vectors: tick, t_s, x, q, qd, qdd of the Python kernel on --log's setpoint, on the "
-        "causal grid at the export rate (q0 = x at tick 0).")] = None,
-    log: Annotated[Path | None, typer.Option(
-        "--log", metavar="LOG", help="With --vectors: the log (any format the other commands read).")] = None,
-    setpoint: Annotated[str | None, typer.Option(
-        "-s", "--setpoint", metavar="[NAME=]SELECTOR[*SCALE]",
-        help="With --vectors: the setpoint in --log.")] = None,
+    spec: Annotated[
+        str | None,
+        typer.Argument(
+            metavar="[SPEC]",
+            show_default="from --from",
+            help="The generator setting, as the other commands take it: mcs:ratio=0.06, "
+            "fd:tau=0.02,tau2=0.99, cf2:wn=20,zeta=0.9,hold=1, bd.",
+        ),
+    ] = None,
+    lang: Annotated[
+        str,
+        typer.Option(
+            "--lang",
+            metavar="c|micropython",
+            help="c: one C99 header (static inline PREFIX_init/PREFIX_step); micropython: one module with a "
+            "class PREFIX in CamelCase, step(x) -> (q, qd, qdd).",
+        ),
+    ] = "c",
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            "-o", "--out", show_default="stdout", help="The file to write (.h for C, .py for MicroPython)."
+        ),
+    ] = None,
+    prefix: Annotated[
+        str | None,
+        typer.Option(
+            "--prefix",
+            metavar="NAME",
+            show_default="the generator's name",
+            help="The name of the type and functions (C), or of the class in CamelCase (MicroPython).",
+        ),
+    ] = None,
+    precision: Annotated[
+        str,
+        typer.Option(
+            "--float",
+            metavar="double|single",
+            help="C only: single writes float throughout and states the worst error against double "
+            "measured on the sample logs.",
+        ),
+    ] = "double",
+    native: Annotated[
+        bool, typer.Option("--native", help="MicroPython only: decorate step with @micropython.native.")
+    ] = False,
+    from_file: Annotated[
+        Path | None,
+        typer.Option(
+            "--from",
+            metavar="FILE",
+            show_default="SPEC",
+            help="Take the setting from a sweep --table (CSV/Parquet: the best by --metric), a tune --json "
+            "result (its best) or a session file (its one filter or run, and its rate).",
+        ),
+    ] = None,
+    metric: Annotated[
+        str | None,
+        typer.Option(
+            "--metric",
+            show_default="istae closed loop, rms_error open loop",
+            help="With --from TABLE: the metric the best setting is chosen by (mean over its rows).",
+        ),
+    ] = None,
+    axis: Annotated[
+        str | None,
+        typer.Option(
+            "--axis", show_default="every axis", help="With --from TABLE: rank on this axis's rows only."
+        ),
+    ] = None,
+    bench: Annotated[
+        bool,
+        typer.Option(
+            "--bench/--no-bench",
+            help="C: compile the step with the C compiler found ($CC, cc, gcc) and state its measured ns "
+            "per step in the header (--no-bench: leave it out; the file then depends on the setting only).",
+        ),
+    ] = True,
+    vectors: Annotated[
+        Path | None,
+        typer.Option(
+            "--vectors",
+            metavar="FILE.csv",
+            show_default="not written",
+            help="Write test vectors: tick, t_s, x, q, qd, qdd of the Python kernel on --log's setpoint, "
+            "on the causal grid at the export rate (q0 = x at tick 0).",
+        ),
+    ] = None,
+    log: Annotated[
+        Path | None,
+        typer.Option(
+            "--log", metavar="LOG", help="With --vectors: the log (any format the other commands read)."
+        ),
+    ] = None,
+    setpoint: Annotated[
+        str | None,
+        typer.Option(
+            "-s",
+            "--setpoint",
+            metavar="[NAME=]SELECTOR[*SCALE]",
+            help="With --vectors: the setpoint in --log.",
+        ),
+    ] = None,
     *,
     read: ReadOptions,
     window: Window,
@@ -78,8 +143,9 @@ def export(
     given = (vectors is not None, log is not None, setpoint is not None)
     if any(given) and not all(given):
         raise SpecError("--vectors FILE.csv needs --log LOG and -s SELECTOR (and they need --vectors)")
-    if (metric is not None or axis is not None) and (from_file is None or from_file.suffix.lower() not in
-                                                     (".csv", ".parquet")):
+    if (metric is not None or axis is not None) and (
+        from_file is None or from_file.suffix.lower() not in (".csv", ".parquet")
+    ):
         raise SpecError("--metric and --axis choose from a sweep table: give --from TABLE.csv")
     notes: tuple[str, ...] = ()
     rate = window.rate_hz
@@ -94,13 +160,18 @@ def export(
 
             chosen = spec_from_session(load_session(from_file).options(), from_file)
         else:
-            raise SpecError("--from takes a sweep table (.csv, .parquet), a tune result (.json) or a session "
-                            "(.toml)", source=str(from_file))
+            raise SpecError(
+                "--from takes a sweep table (.csv, .parquet), a tune result (.json) or a session (.toml)",
+                source=str(from_file),
+            )
         parsed, notes = chosen.spec, chosen.notes
         if rate is None:
             rate = chosen.rate_hz
         elif chosen.rate_hz is not None and abs(chosen.rate_hz - rate) > 1e-9 * rate:
-            notes = (*notes, f"Exported at --rate {rate:g} Hz; the setting was measured at {chosen.rate_hz:g} Hz.")
+            notes = (
+                *notes,
+                f"Exported at --rate {rate:g} Hz; the setting was measured at {chosen.rate_hz:g} Hz.",
+            )
         if rate is None:
             raise SpecError(f"give --rate HZ ({from_file.name} does not say the control rate)")
     else:
@@ -110,13 +181,23 @@ def export(
             raise SpecError("give --rate HZ: the control rate the firmware runs the generator at")
     suffix = {"c": ".h", "micropython": ".py"}.get(lang)
     if out is not None and suffix is not None and out.suffix.lower() != suffix:
-        raise OutputError(f"a {'C header' if lang == 'c' else 'MicroPython module'} ends in {suffix}",
-                          source=str(out))
+        raise OutputError(
+            f"a {'C header' if lang == 'c' else 'MicroPython module'} ends in {suffix}", source=str(out)
+        )
     if vectors is not None and vectors.suffix.lower() != ".csv":
         raise OutputError("the vectors go to a .csv file", source=str(vectors))
     command = shlex.join(["mcs-replay", *State.argv]) if State.argv else ""
-    result = export_code(parsed, rate, lang, prefix=prefix, single=precision == "single", native=native,
-                         command=command, notes=notes)
+    result = export_code(
+        parsed,
+        rate,
+        lang,
+        prefix=prefix,
+        single=precision == "single",
+        native=native,
+        command=command,
+        notes=notes,
+        bench=bench,
+    )
     if out is None:
         typer.echo(result.text, nl=False)
     else:

@@ -14,15 +14,25 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
 
 from ..exceptions import SpecError
 from ..spec import FilterSpec
 from .programs import EXPORTABLE, NOT_EXPORTABLE, Program, evaluate, op_counts, program_for
 from .render import Precision, check_prefix, class_name, render_c, render_micropython
 
-__all__ = ["EXPORTABLE", "LANGS", "NOT_EXPORTABLE", "Exported", "Precision", "Program", "class_name",
-           "evaluate", "export_code", "op_counts", "program_for"]
+__all__ = [
+    "EXPORTABLE",
+    "LANGS",
+    "NOT_EXPORTABLE",
+    "Exported",
+    "Precision",
+    "Program",
+    "class_name",
+    "evaluate",
+    "export_code",
+    "op_counts",
+    "program_for",
+]
 
 LANGS = ("c", "micropython")
 """The languages ``export`` writes."""
@@ -42,9 +52,18 @@ class Exported:
     """With ``--float single``: the stated bound per output (``q``, ``qd``, ``qdd``)."""
 
 
-def export_code(spec: FilterSpec, rate_hz: float, lang: str, *, prefix: str | None = None,
-                single: bool = False, native: bool = False, command: str = "", notes: tuple[str, ...] = (),
-                bench: bool = True) -> Exported:
+def export_code(
+    spec: FilterSpec,
+    rate_hz: float,
+    lang: str,
+    *,
+    prefix: str | None = None,
+    single: bool = False,
+    native: bool = False,
+    command: str = "",
+    notes: tuple[str, ...] = (),
+    bench: bool = True,
+) -> Exported:
     """Write one generator setting at one rate as C or MicroPython.
 
     Parameters
@@ -91,7 +110,7 @@ def export_code(spec: FilterSpec, rate_hz: float, lang: str, *, prefix: str | No
 
         bound = single_bound(prog, sample_vectors(prog, spec.params))
         precision = Precision(True, bound, tuple(f"{f} {s}" for f, s in SAMPLE_SETPOINTS))
-    text = render_c(prog, prefix, command, precision, None)
+    text = render_c(prog, prefix, command, precision, None if bench else "not measured (--no-bench)")
     if bench:
         from .vectors import time_c_step
 
@@ -100,13 +119,3 @@ def export_code(spec: FilterSpec, rate_hz: float, lang: str, *, prefix: str | No
             text = render_c(prog, prefix, command, precision, measured)
     return Exported(text, prog, prefix, bound)
 
-
-def spec_params(spec: FilterSpec) -> Mapping[str, Any]:
-    """The spec's parameters as given (what the kernel is called with).
-
-    Parameters
-    ----------
-    spec : FilterSpec
-        The setting.
-    """
-    return dict(spec.params)

@@ -88,11 +88,11 @@ class Program:
 
 NOT_EXPORTABLE: dict[str, str] = {
     "levant": "a sliding-mode differentiator (square roots and signs of its own error): not a fixed "
-              "linear recursion",
+    "linear recursion",
     "ruckig": "a jerk-limited trajectory solved by the Ruckig library at every tick: not a fixed "
-              "linear recursion",
+    "linear recursion",
     "sg": "a window-long FIR (its linear form keeps the last `window` samples): export writes the "
-          "fixed recursions mcs, bd, fd and cf2 only",
+    "fixed recursions mcs, bd, fd and cf2 only",
 }
 """Why a registered generator cannot be exported (one line each)."""
 
@@ -123,21 +123,36 @@ def _mcs(spec: FilterSpec, h0: float) -> dict[str, Any]:
         ),
         consts=consts,
         states=(("q", "q0"), ("v", "0.0")),
-        step=(("e", "x - q"), ("qn", "q + A1 * e + A2 * v"), ("vn", "B1 * e + B2 * v"),
-              ("acc", "C1 * e + C2 * v"), ("q", "qn"), ("v", "vn")),
+        step=(
+            ("e", "x - q"),
+            ("qn", "q + A1 * e + A2 * v"),
+            ("vn", "B1 * e + B2 * v"),
+            ("acc", "C1 * e + C2 * v"),
+            ("q", "qn"),
+            ("v", "vn"),
+        ),
         outputs=("q", "v", "acc"),
     )
 
 
 def _bd(spec: FilterSpec, h0: float) -> dict[str, Any]:
     return dict(
-        equations=("q[k] = x[k], q'[k] = (x[k] - x[k-1]) / h0, q''[k] = (x[k] - 2 x[k-1] + x[k-2]) / h0²",
-                   "(at rest at q0 before tick 0)."),
-        consts=(Const("INV_H0", 1.0 / h0, "1 / h0, 1/s"),
-                Const("INV_H0SQ", 1.0 / (h0 * h0), "1 / h0², 1/s²")),
+        equations=(
+            "q[k] = x[k], q'[k] = (x[k] - x[k-1]) / h0, q''[k] = (x[k] - 2 x[k-1] + x[k-2]) / h0²",
+            "(at rest at q0 before tick 0).",
+        ),
+        consts=(
+            Const("INV_H0", 1.0 / h0, "1 / h0, 1/s"),
+            Const("INV_H0SQ", 1.0 / (h0 * h0), "1 / h0², 1/s²"),
+        ),
         states=(("x1", "q0"), ("x2", "q0")),
-        step=(("d", "(x - x1) * INV_H0"), ("dd", "(x - 2.0 * x1 + x2) * INV_H0SQ"), ("qo", "x"),
-              ("x2", "x1"), ("x1", "x")),
+        step=(
+            ("d", "(x - x1) * INV_H0"),
+            ("dd", "(x - 2.0 * x1 + x2) * INV_H0SQ"),
+            ("qo", "x"),
+            ("x2", "x1"),
+            ("x1", "x"),
+        ),
         outputs=("qo", "d", "dd"),
     )
 
@@ -145,18 +160,27 @@ def _bd(spec: FilterSpec, h0: float) -> dict[str, Any]:
 def _fd(spec: FilterSpec, h0: float) -> dict[str, Any]:
     tau, tau2 = _fd_check(spec.params.get("tau", 0.02), spec.params.get("tau2", 0.99))
     return dict(
-        equations=("Toksöz et al., IEEE RA-L 2022, eq. (23)'s reference path: q = x, Q'(s) = s/(1 + τ1 s) X(s),",
-                   "Q''(s) = s²/(1 + τ2 s) X(s), by backward Euler s -> (1 - 1/z)/h0:",
-                   "q'[k] = (τ1 q'[k-1] + x[k] - x[k-1]) / (τ1 + h0),",
-                   "q''[k] = (τ2 q''[k-1] + (x[k] - 2 x[k-1] + x[k-2]) / h0) / (τ2 + h0)."),
-        consts=(Const("TAU1", tau, "τ1, s"), Const("TAU2", tau2, "τ2, s"),
-                Const("G1", 1.0 / (tau + h0), "1 / (τ1 + h0), 1/s"),
-                Const("G2", 1.0 / (tau2 + h0), "1 / (τ2 + h0), 1/s"),
-                Const("INV_H0", 1.0 / h0, "1 / h0, 1/s")),
+        equations=(
+            "Toksöz et al., IEEE RA-L 2022, eq. (23)'s reference path: q = x, Q'(s) = s/(1 + τ1 s) X(s),",
+            "Q''(s) = s²/(1 + τ2 s) X(s), by backward Euler s -> (1 - 1/z)/h0:",
+            "q'[k] = (τ1 q'[k-1] + x[k] - x[k-1]) / (τ1 + h0),",
+            "q''[k] = (τ2 q''[k-1] + (x[k] - 2 x[k-1] + x[k-2]) / h0) / (τ2 + h0).",
+        ),
+        consts=(
+            Const("TAU1", tau, "τ1, s"),
+            Const("TAU2", tau2, "τ2, s"),
+            Const("G1", 1.0 / (tau + h0), "1 / (τ1 + h0), 1/s"),
+            Const("G2", 1.0 / (tau2 + h0), "1 / (τ2 + h0), 1/s"),
+            Const("INV_H0", 1.0 / h0, "1 / h0, 1/s"),
+        ),
         states=(("x1", "q0"), ("x2", "q0"), ("d", "0.0"), ("dd", "0.0")),
-        step=(("d", "(TAU1 * d + (x - x1)) * G1"),
-              ("dd", "(TAU2 * dd + (x - 2.0 * x1 + x2) * INV_H0) * G2"),
-              ("qo", "x"), ("x2", "x1"), ("x1", "x")),
+        step=(
+            ("d", "(TAU1 * d + (x - x1)) * G1"),
+            ("dd", "(TAU2 * dd + (x - 2.0 * x1 + x2) * INV_H0) * G2"),
+            ("qo", "x"),
+            ("x2", "x1"),
+            ("x1", "x"),
+        ),
         outputs=("qo", "d", "dd"),
     )
 
@@ -165,31 +189,64 @@ def _cf2(spec: FilterSpec, h0: float) -> dict[str, Any]:
     wn, zeta = _cf2_check(spec.params.get("wn", 20.0), spec.params.get("zeta", 0.9))
     foh = _cf2_hold(spec.params.get("hold", 0)) == 1
     p = cf2_transition(wn, zeta, h0)
-    consts = [Const("P11", p[0, 0], "Φ = exp(A h0), A = [[0, 1], [-ωn², -2ζωn]] (closed form)"),
-              Const("P12", p[0, 1], "Φ12, s"), Const("P21", p[1, 0], "Φ21, 1/s"), Const("P22", p[1, 1], "Φ22"),
-              Const("C1", -2.0 * zeta * wn, "-2 ζ ωn, 1/s"), Const("C2", wn * wn, "ωn², 1/s²")]
-    eq = ("Farrell, Polycarpou, Sharma, Dong, IEEE TAC 54(6), 2009: q'' = -2ζωn q' - ωn² (q - x),",
-          "discretized exactly: the deviation (q - forced response, q' - its slope) advances by Φ over",
-          "the period ending at tick k; q'' is the continuous equation at the tick.")
+    consts = [
+        Const("P11", p[0, 0], "Φ = exp(A h0), A = [[0, 1], [-ωn², -2ζωn]] (closed form)"),
+        Const("P12", p[0, 1], "Φ12, s"),
+        Const("P21", p[1, 0], "Φ21, 1/s"),
+        Const("P22", p[1, 1], "Φ22"),
+        Const("C1", -2.0 * zeta * wn, "-2 ζ ωn, 1/s"),
+        Const("C2", wn * wn, "ωn², 1/s²"),
+    ]
+    eq = (
+        "Farrell, Polycarpou, Sharma, Dong, IEEE TAC 54(6), 2009: q'' = -2ζωn q' - ωn² (q - x),",
+        "discretized exactly: the deviation (q - forced response, q' - its slope) advances by Φ over",
+        "the period ending at tick k; q'' is the continuous equation at the tick.",
+    )
     if not foh:
-        return dict(equations=(*eq, "Zero-order hold: the input over the period is x[k]."),
-                    consts=tuple(consts), states=(("pos", "q0"), ("vel", "0.0")),
-                    step=(("e0", "pos - x"), ("e1", "vel"), ("f0", "P11 * e0 + P12 * e1"),
-                          ("f1", "P21 * e0 + P22 * e1"), ("pos", "x + f0"), ("vel", "f1"),
-                          ("acc", "C1 * vel - C2 * (pos - x)")),
-                    outputs=("pos", "vel", "acc"))
-    consts += [Const("LAG", 2.0 * zeta / wn, "2 ζ / ωn, s: the ramp lag"), Const("INV_H0", 1.0 / h0, "1 / h0, 1/s")]
-    return dict(equations=(*eq, "First-order hold: the input over the period is the line from x[k-1] to x[k]."),
-                consts=tuple(consts), states=(("pos", "q0"), ("vel", "0.0"), ("xp", "q0")),
-                step=(("r", "(x - xp) * INV_H0"), ("e0", "pos - xp + LAG * r"), ("e1", "vel - r"),
-                      ("f0", "P11 * e0 + P12 * e1"), ("f1", "P21 * e0 + P22 * e1"),
-                      ("pos", "x - LAG * r + f0"), ("vel", "r + f1"), ("acc", "C1 * vel - C2 * (pos - x)"),
-                      ("xp", "x")),
-                outputs=("pos", "vel", "acc"))
+        return dict(
+            equations=(*eq, "Zero-order hold: the input over the period is x[k]."),
+            consts=tuple(consts),
+            states=(("pos", "q0"), ("vel", "0.0")),
+            step=(
+                ("e0", "pos - x"),
+                ("e1", "vel"),
+                ("f0", "P11 * e0 + P12 * e1"),
+                ("f1", "P21 * e0 + P22 * e1"),
+                ("pos", "x + f0"),
+                ("vel", "f1"),
+                ("acc", "C1 * vel - C2 * (pos - x)"),
+            ),
+            outputs=("pos", "vel", "acc"),
+        )
+    consts += [
+        Const("LAG", 2.0 * zeta / wn, "2 ζ / ωn, s: the ramp lag"),
+        Const("INV_H0", 1.0 / h0, "1 / h0, 1/s"),
+    ]
+    return dict(
+        equations=(*eq, "First-order hold: the input over the period is the line from x[k-1] to x[k]."),
+        consts=tuple(consts),
+        states=(("pos", "q0"), ("vel", "0.0"), ("xp", "q0")),
+        step=(
+            ("r", "(x - xp) * INV_H0"),
+            ("e0", "pos - xp + LAG * r"),
+            ("e1", "vel - r"),
+            ("f0", "P11 * e0 + P12 * e1"),
+            ("f1", "P21 * e0 + P22 * e1"),
+            ("pos", "x - LAG * r + f0"),
+            ("vel", "r + f1"),
+            ("acc", "C1 * vel - C2 * (pos - x)"),
+            ("xp", "x"),
+        ),
+        outputs=("pos", "vel", "acc"),
+    )
 
 
 EXPORTABLE: dict[str, Callable[[FilterSpec, float], dict[str, Any]]] = {
-    "mcs": _mcs, "bd": _bd, "fd": _fd, "cf2": _cf2}
+    "mcs": _mcs,
+    "bd": _bd,
+    "fd": _fd,
+    "cf2": _cf2,
+}
 """The generators export writes, by name."""
 
 
@@ -218,12 +275,21 @@ def program_for(spec: FilterSpec, rate_hz: float, notes: tuple[str, ...] = ()) -
     make = EXPORTABLE.get(spec.name)
     if make is None:
         why = NOT_EXPORTABLE.get(spec.name, "not a fixed linear recursion")
-        raise SpecError(f"cannot export {spec.name!r}: it is {why}", where=f"filter {spec.text or spec.name!r}")
+        raise SpecError(
+            f"cannot export {spec.name!r}: it is {why}", where=f"filter {spec.text or spec.name!r}"
+        )
     h0 = 1.0 / rate_hz
     eff = fdef.describe(h0, spec.params)
-    return Program(filter=spec.name, spec=spec.text or spec.name, rate_hz=float(rate_hz),
-                   params={k: float(v) for k, v in eff.items()}, summary=fdef.summary, reference=fdef.reference,
-                   notes=notes, **make(spec, h0))
+    return Program(
+        filter=spec.name,
+        spec=spec.text or spec.name,
+        rate_hz=float(rate_hz),
+        params={k: float(v) for k, v in eff.items()},
+        summary=fdef.summary,
+        reference=fdef.reference,
+        notes=notes,
+        **make(spec, h0),
+    )
 
 
 def _names(expr: str) -> set[str]:
@@ -312,14 +378,15 @@ def evaluate(prog: Program, x: np.ndarray, q0: float | None = None, single: bool
         for k in range(1, n):
             env["x"] = num(float(x[k]))
             for target, code in codes:
-                env[target] = eval(code, {"__builtins__": {}}, env)  # noqa: S307 - our own expressions
+                env[target] = eval(code, {"__builtins__": {}}, env)
             for i, name in enumerate(prog.outputs):
                 y[i, k] = float(env[name])
     return FilterOutput(y[0], y[1], y[2])
 
 
-def kernel_output(prog: Program, spec_params: Mapping[str, Any], x: np.ndarray,
-                  q0: float | None = None) -> FilterOutput:
+def kernel_output(
+    prog: Program, spec_params: Mapping[str, Any], x: np.ndarray, q0: float | None = None
+) -> FilterOutput:
     """The Python kernel's output for the same setting (what the code must reproduce).
 
     Parameters

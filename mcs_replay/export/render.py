@@ -16,7 +16,7 @@ from .. import __version__
 from ..exceptions import SpecError
 from .programs import Program, check_program, op_counts
 
-__all__ = ["Precision", "class_name", "check_prefix", "header_lines", "render_c", "render_micropython"]
+__all__ = ["Precision", "check_prefix", "class_name", "header_lines", "render_c", "render_micropython"]
 
 _IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 _NAME = re.compile(r"\b[A-Za-z_][A-Za-z0-9_]*\b")
@@ -50,7 +50,9 @@ def check_prefix(prefix: str) -> str:
         If it is not ``[A-Za-z_][A-Za-z0-9_]*``.
     """
     if not _IDENT.match(prefix):
-        raise SpecError(f"--prefix {prefix!r} is not a C identifier (letters, digits and _, not a digit first)")
+        raise SpecError(
+            f"--prefix {prefix!r} is not a C identifier (letters, digits and _, not a digit first)"
+        )
     return prefix
 
 
@@ -70,8 +72,9 @@ def _fmt(v: float) -> str:
     return f"{v:.6g}"
 
 
-def header_lines(prog: Program, command: str, precision: Precision, ns_per_step: str | None,
-                 lang: str) -> list[str]:
+def header_lines(
+    prog: Program, command: str, precision: Precision, ns_per_step: str | None, lang: str
+) -> list[str]:
     """The comment block both files open with, one line per element.
 
     Parameters
@@ -103,7 +106,7 @@ def header_lines(prog: Program, command: str, precision: Precision, ns_per_step:
         f"{len(prog.states)} state values.",
     ]
     if lang == "c":
-        lines.append(f"Measured: {ns_per_step}" if ns_per_step else "Measured: not measured (no C compiler found)")
+        lines.append(f"Measured: {ns_per_step or 'not measured (no C compiler found)'}")
     if precision.single:
         b = precision.bound or {}
         lines += [
@@ -115,9 +118,11 @@ def header_lines(prog: Program, command: str, precision: Precision, ns_per_step:
     elif lang == "c":
         lines.append("Precision: double; equal to the Python kernel to 1e-12 of each output's peak (tested).")
     else:
-        lines += ["Precision: the port's float. Double-precision ports (unix, webassembly) match the Python",
-                  "  kernel to 1e-12 of each output's peak (tested); single-precision ports (most boards)",
-                  "  err as the C header's --float single states."]
+        lines += [
+            "Precision: the port's float. Double-precision ports (unix, webassembly) match the Python",
+            "  kernel to 1e-12 of each output's peak (tested); single-precision ports (most boards)",
+            "  err as the C header's --float single states.",
+        ]
     lines += [
         "Ticks as the Python kernel counts them: init(q0) is tick 0 (q = q0, q' = q'' = 0, the generator",
         "  at rest at q0); each later tick k >= 1 steps with the setpoint x_k and gets q_k, q'_k, q''_k.",
@@ -141,8 +146,9 @@ def _c_literal(v: float, single: bool) -> str:
     return f"{text}f" if single else text
 
 
-def render_c(prog: Program, prefix: str, command: str, precision: Precision,
-             ns_per_step: str | None = None) -> str:
+def render_c(
+    prog: Program, prefix: str, command: str, precision: Precision, ns_per_step: str | None = None
+) -> str:
     """The C99 header.
 
     Parameters
@@ -178,10 +184,16 @@ def render_c(prog: Program, prefix: str, command: str, precision: Precision,
 
     out = ["/*"]
     out += [f" * {ln}".rstrip() for ln in header_lines(prog, command, precision, ns_per_step, "c")]
-    out += [" *", f" * {prefix}_state s; {prefix}_init(&s, q0);                     tick 0",
-            f" * {prefix}_step(&s, x, &q, &qd, &qdd);                       every tick k >= 1",
-            " * C99, no allocation, no global state, no libm; one state per signal.", " */",
-            f"#ifndef {guard}", f"#define {guard}", ""]
+    out += [
+        " *",
+        f" * {prefix}_state s; {prefix}_init(&s, q0);                     tick 0",
+        f" * {prefix}_step(&s, x, &q, &qd, &qdd);                       every tick k >= 1",
+        " * C99, no allocation, no global state, no libm; one state per signal.",
+        " */",
+        f"#ifndef {guard}",
+        f"#define {guard}",
+        "",
+    ]
     for c in prog.consts:
         out.append(f"#define {up}_{c.name} ({_c_literal(c.value, precision.single)}) /* {c.doc} */")
     out += ["", "typedef struct {"]
@@ -192,8 +204,9 @@ def render_c(prog: Program, prefix: str, command: str, precision: Precision,
     for n, init in prog.states:
         out.append(f"    s->{n} = {'q0' if init == 'q0' else _c_literal(float(init), precision.single)};")
     out += ["}", ""]
-    out.append(f"static inline void {prefix}_step({prefix}_state *s, {real} x, {real} *q, {real} *qd, "
-               f"{real} *qdd)")
+    out.append(
+        f"static inline void {prefix}_step({prefix}_state *s, {real} x, {real} *q, {real} *qd, {real} *qdd)"
+    )
     out.append("{")
     states = set(prog.state_names)
     for target, e in prog.step:
@@ -219,8 +232,8 @@ def render_micropython(prog: Program, prefix: str, command: str, native: bool = 
     command : str
         The command line, for the docstring.
     native : bool
-        Decorate ``step`` with ``@micropython.native`` (where the port has the native emitter; a
-        no-op under CPython).
+        Decorate ``step`` with ``@micropython.native``: machine code on ports with the native emitter
+        (compile with ``mpy-cross -march=ARCH``); a no-op under CPython; the WebAssembly port refuses it.
 
     Returns
     -------
@@ -232,23 +245,45 @@ def render_micropython(prog: Program, prefix: str, command: str, native: bool = 
     cls = class_name(prefix)
     names = {c.name: f"_{c.name}" for c in prog.consts} | {s: f"self.{s}" for s in prog.state_names}
     lines = header_lines(prog, command, Precision(), None, "micropython")
-    out = ['"""' + f"{cls}: {prog.filter} at {prog.rate_hz!r} Hz as plain Python (MicroPython and CPython).", ""]
+    out = [
+        '"""' + f"{cls}: {prog.filter} at {prog.rate_hz!r} Hz as plain Python (MicroPython and CPython).",
+        "",
+    ]
     out += [ln.replace("\\", "\\\\") for ln in lines]
-    out += ["", f"    g = {cls}(q0)                tick 0", "    q, qd, qdd = g.step(x)      every tick k >= 1",
-            '"""', ""]
+    out += [
+        "",
+        f"    g = {cls}(q0)                tick 0",
+        "    q, qd, qdd = g.step(x)      every tick k >= 1",
+        '"""',
+        "",
+    ]
     if native:
-        out += ["try:", "    import micropython", "    _native = micropython.native",
-                "except (ImportError, AttributeError):  # CPython, or a port without the native emitter",
-                "    def _native(f):", "        return f", ""]
+        out += [
+            "try:",
+            "    import micropython  # @micropython.native below is read by MicroPython's compiler",
+            "except ImportError:  # CPython: the decorator does nothing",
+            "",
+            "    class micropython:  # noqa: N801",
+            "        @staticmethod",
+            "        def native(f):",
+            "            return f",
+            "",
+        ]
     for c in prog.consts:
         out.append(f"_{c.name} = {float(c.value)!r}  # {c.doc}")
-    out += ["", "", f"class {cls}:", f'    """{prog.filter} at {prog.rate_hz!r} Hz: ``step(x) -> (q, qd, qdd)``."""',
-            "", "    def __init__(self, q0=0.0):"]
+    out += [
+        "",
+        "",
+        f"class {cls}:",
+        f'    """{prog.filter} at {prog.rate_hz!r} Hz: ``step(x) -> (q, qd, qdd)``."""',
+        "",
+        "    def __init__(self, q0=0.0):",
+    ]
     for n, init in prog.states:
         out.append(f"        self.{n} = {'float(q0)' if init == 'q0' else repr(float(init))}")
     out.append("")
     if native:
-        out.append("    @_native")
+        out.append("    @micropython.native")
     out.append("    def step(self, x):")
     states = set(prog.state_names)
     for target, e in prog.step:

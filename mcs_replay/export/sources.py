@@ -120,15 +120,17 @@ def best_of_table(path: Path, metric: str | None = None, axis: str | None = None
     except (ValueError, csv.Error, UnicodeDecodeError) as e:
         raise InputError(f"not a sweep table: {e}", source=src) from None
     if not rows or not {"setting", "filter"} <= set(rows[0]):
-        raise InputError("not a sweep table (no 'setting' and 'filter' columns; write one with sweep --table)",
-                         source=src)
+        raise InputError(
+            "not a sweep table (no 'setting' and 'filter' columns; write one with sweep --table)", source=src
+        )
     cols = set(rows[0])
     if metric is None:
         metric = "istae" if "istae" in cols else "rms_error"
     if metric not in cols:
         known = [m.name for m in METRICS if m.name in cols] or sorted(cols)
-        raise InputError(f"no column {metric!r} to rank by (--metric; this table has {', '.join(known)})",
-                         source=src)
+        raise InputError(
+            f"no column {metric!r} to rank by (--metric; this table has {', '.join(known)})", source=src
+        )
     if axis is not None:
         axes = sorted({str(r.get("axis")) for r in rows})
         rows = [r for r in rows if str(r.get("axis")) == axis]
@@ -152,7 +154,7 @@ def best_of_table(path: Path, metric: str | None = None, axis: str | None = None
         return (sum(vals) / len(vals), max(vals))
 
     label, best_rows = min(groups.items(), key=lambda kv: score(kv[1]))
-    mean, worst = score(best_rows)
+    mean, _ = score(best_rows)
     if not math.isfinite(mean):
         raise InputError(f"no setting has a finite {metric} in this table", source=src)
     first = best_rows[0]
@@ -180,8 +182,10 @@ def best_of_table(path: Path, metric: str | None = None, axis: str | None = None
     if rate is not None and not math.isfinite(rate):
         rate = None
     shown = -mean if higher else mean
-    notes = [f"Chosen by --from {path.name}: setting {label}, best mean {metric} = {shown:.6g} over "
-             f"{len(best_rows)} row(s)" + (f" of axis {axis}" if axis else "") + "."]
+    notes = [
+        f"Chosen by --from {path.name}: setting {label}, best mean {metric} = {shown:.6g} over "
+        f"{len(best_rows)} row(s)" + (f" of axis {axis}" if axis else "") + "."
+    ]
     gains = str(first.get("gains") or "").strip()
     if gains:
         notes.append(f"Measured with the controller gains {gains} (not in this file).")
@@ -215,8 +219,11 @@ def from_tune_json(path: Path) -> Chosen:
         spec, left = run_filter_part(best["spec"])
     except McsReplayError as e:
         raise e.at(source=src, where="best.spec") from None
-    notes = [f"Chosen by --from {path.name}: tune's best --run {best['spec']!r}"
-             + (f", {data.get('metric')} = {best.get('value')!r}" if data.get("metric") else "") + "."]
+    notes = [
+        f"Chosen by --from {path.name}: tune's best --run {best['spec']!r}"
+        + (f", {data.get('metric')} = {best.get('value')!r}" if data.get("metric") else "")
+        + "."
+    ]
     if left:
         notes.append(f"Measured with {', '.join(left)} (the controller's, not in this file).")
     return Chosen(spec, None, tuple(notes))
@@ -239,8 +246,11 @@ def spec_from_session(options: Mapping[str, Any], path: Path) -> Chosen:
     """
     texts = [*(options.get("filter") or []), *(options.get("run") or [])]
     if len(texts) != 1:
-        what = "no generator (no filter or run key)" if not texts else \
-            f"{len(texts)} generators ({', '.join(texts)}); give the one to export as SPEC"
+        what = (
+            "no generator (no filter or run key)"
+            if not texts
+            else f"{len(texts)} generators ({', '.join(texts)}); give the one to export as SPEC"
+        )
         raise SpecError(f"the session names {what}", source=str(path))
     try:
         spec, left = run_filter_part(texts[0])

@@ -27,8 +27,17 @@ from ..signals import SignalSpec
 from ..ticks import Window
 from .programs import Program, evaluate, kernel_output
 
-__all__ = ["SAMPLE_SETPOINTS", "Vectors", "log_vectors", "peak_relative_error", "read_vectors",
-           "sample_vectors", "single_bound", "time_c_step", "write_vectors"]
+__all__ = [
+    "SAMPLE_SETPOINTS",
+    "Vectors",
+    "log_vectors",
+    "peak_relative_error",
+    "read_vectors",
+    "sample_vectors",
+    "single_bound",
+    "time_c_step",
+    "write_vectors",
+]
 
 SAMPLE_SETPOINTS: tuple[tuple[str, str], ...] = (
     ("helicopter_telemetry.csv", "setpoint"),
@@ -55,8 +64,14 @@ class Vectors:
     """``file selector``."""
 
 
-def log_vectors(prog: Program, spec_params: Mapping[str, Any], log: Path, setpoint: SignalSpec,
-                read: ReadOptions = DEFAULT_READ, window: Window | None = None) -> Vectors:
+def log_vectors(
+    prog: Program,
+    spec_params: Mapping[str, Any],
+    log: Path,
+    setpoint: SignalSpec,
+    read: ReadOptions = DEFAULT_READ,
+    window: Window | None = None,
+) -> Vectors:
     """Sample a log's setpoint on the causal grid at the program's rate and run the kernel on it.
 
     Parameters
@@ -81,8 +96,11 @@ def log_vectors(prog: Program, spec_params: Mapping[str, Any], log: Path, setpoi
     """
     from ..jobs.sampling import sample_log
 
-    w = Window(rate_hz=prog.rate_hz, start_s=window.start_s if window else None,
-               end_s=window.end_s if window else None)
+    w = Window(
+        rate_hz=prog.rate_hz,
+        start_s=window.start_s if window else None,
+        end_s=window.end_s if window else None,
+    )
     sampled = sample_log(log, [setpoint], read=read, window=w, min_ticks=2)
     (x,) = sampled.setpoints.values()
     x = np.asarray(x, dtype=np.float64)
@@ -103,7 +121,9 @@ def sample_vectors(prog: Program, spec_params: Mapping[str, Any]) -> list[Vector
     from ..signals import parse_signal_spec
 
     root = data_dir("samples")
-    return [log_vectors(prog, spec_params, root / name, parse_signal_spec(sel)) for name, sel in SAMPLE_SETPOINTS]
+    return [
+        log_vectors(prog, spec_params, root / name, parse_signal_spec(sel)) for name, sel in SAMPLE_SETPOINTS
+    ]
 
 
 def peak_relative_error(got: Sequence[np.ndarray], want: FilterOutput) -> dict[str, float]:
@@ -211,7 +231,10 @@ int main(void)
 {{
     static {real} xs[4096];
     unsigned int r = 12345u;
-    for (int i = 0; i < 4096; ++i) {{ r = r * 1103515245u + 12345u; xs[i] = ({real})((r >> 8) % 1000) / ({real})1000; }}
+    for (int i = 0; i < 4096; ++i) {{
+        r = r * 1103515245u + 12345u;
+        xs[i] = ({real})((r >> 8) % 1000) / ({real})1000;
+    }}
     {prefix}_state s;
     {real} q = 0, qd = 0, qdd = 0;
     volatile {real} sink = 0;
@@ -221,9 +244,13 @@ int main(void)
         {prefix}_init(&s, xs[0]);
         struct timespec t0, t1;
         clock_gettime(CLOCK_MONOTONIC, &t0);
-        for (long k = 1; k < n; ++k) {{ {prefix}_step(&s, xs[k & 4095], &q, &qd, &qdd); sink = q + qd + qdd; }}
+        for (long k = 1; k < n; ++k) {{
+            {prefix}_step(&s, xs[k & 4095], &q, &qd, &qdd);
+            sink = q + qd + qdd;
+        }}
         clock_gettime(CLOCK_MONOTONIC, &t1);
-        double ns = ((double)(t1.tv_sec - t0.tv_sec) * 1e9 + (double)(t1.tv_nsec - t0.tv_nsec)) / (double)(n - 1);
+        double ns = (double)(t1.tv_sec - t0.tv_sec) * 1e9 + (double)(t1.tv_nsec - t0.tv_nsec);
+        ns /= (double)(n - 1);
         if (ns < best) best = ns;
     }}
     (void)sink;
@@ -270,12 +297,15 @@ def time_c_step(header: str, prefix: str, single: bool, steps: int = 2_000_000) 
         (Path(d) / "bench.c").write_text(_BENCH.format(header="gen.h", real=real, prefix=prefix, steps=steps))
         exe = Path(d) / "bench"
         try:
-            subprocess.run([cc, "-std=c99", "-O2", "-o", str(exe), str(Path(d) / "bench.c")], check=True,
-                           capture_output=True, timeout=120)
+            subprocess.run(
+                [cc, "-std=c99", "-O2", "-o", str(exe), str(Path(d) / "bench.c")],
+                check=True,
+                capture_output=True,
+                timeout=120,
+            )
             out = subprocess.run([str(exe)], check=True, capture_output=True, text=True, timeout=120).stdout
             ns = float(out.strip())
         except (OSError, subprocess.SubprocessError, ValueError):
             return None
     name = Path(cc).name
     return f"{ns:g} ns per step ({name} -std=c99 -O2 on the machine that exported this file)"
-
