@@ -54,8 +54,10 @@ HAVE_MP_WASM = (
 HAVE_MPY_CROSS = importlib.util.find_spec("mpy_cross") is not None
 
 RATE = 250.0
-SPECS = ["mcs:ratio=0.06", "mcs", "fd", "fd:tau=0.005,tau2=0.05", "cf2", "cf2:wn=15,zeta=0.7,hold=1", "bd"]
+SPECS = ["mcs:ratio=0.06", "mcs", "fd", "fd:tau=0.005,tau2=0.05", "cf2", "cf2:wn=15,zeta=0.7,hold=1", "bd",
+         "sg", "sg:window=7,order=1"]
 TOL = 1e-12
+C_SPECS = ("mcs:ratio=0.06", "fd", "cf2", "bd", "sg")
 
 
 def need(ok: bool, what: str) -> None:
@@ -99,6 +101,20 @@ def test_operation_counts():
     assert counts["fd"] == {"mul": 6, "add": 5, "div": 0}
     assert counts["cf2"] == {"mul": 6, "add": 6, "div": 0}
     assert counts["cf2:hold=1"] == {"mul": 9, "add": 11, "div": 0}
+    assert op_counts(program_for(parse_filter_spec("sg"), RATE)) == {"mul": 75, "add": 72, "div": 0}
+    sg5 = program_for(parse_filter_spec("sg:window=5,order=1"), RATE)
+    assert op_counts(sg5) == {"mul": 10, "add": 8, "div": 0}
+
+
+def test_the_sg_program_is_exact_on_a_parabola():
+    h0 = 0.01
+    t = np.arange(300) * h0
+    x = 0.5 - 2.0 * t + 3.0 * t**2
+    got = evaluate(program_for(parse_filter_spec("sg:window=25,order=2"), 1.0 / h0), x)
+    full = slice(24, None)  # the window holds real samples only
+    np.testing.assert_allclose(got.q[full], x[full], atol=1e-9)
+    np.testing.assert_allclose(got.qd[full], -2.0 + 6.0 * t[full], atol=1e-7)
+    np.testing.assert_allclose(got.qdd[full], 6.0, atol=1e-5)
 
 
 @pytest.mark.parametrize("spec", SPECS)
@@ -205,7 +221,7 @@ def write_sample_vectors(tmp: Path, spec: str) -> list[Path]:
 @pytest.fixture(scope="module")
 def vectors_by_spec(tmp_path_factory) -> dict[str, list[Path]]:
     return {spec: write_sample_vectors(tmp_path_factory.mktemp("vec"), spec)
-            for spec in ("mcs:ratio=0.06", "fd", "cf2", "bd")}
+            for spec in C_SPECS}
 
 
 def test_vectors_are_the_kernel(vectors_by_spec, sample_x):
@@ -222,7 +238,7 @@ def test_vectors_are_the_kernel(vectors_by_spec, sample_x):
         assert next(csv.reader(f)) == ["tick", "t_s", "x", "q", "qd", "qdd"]
 
 
-@pytest.mark.parametrize("spec", ["mcs:ratio=0.06", "fd", "cf2", "bd"])
+@pytest.mark.parametrize("spec", C_SPECS)
 def test_c_double_equals_the_kernel_on_every_sample_log(spec, vectors_by_spec, tmp_path):
     need(GCC is not None, "gcc not found: the exported C cannot be compiled")
     header = tmp_path / "gen_out.h"
@@ -246,7 +262,7 @@ def stated_bound(text: str) -> dict[str, float]:
     return {"q": float(m.group(1)), "qd": float(m.group(2)), "qdd": float(m.group(3))}
 
 
-@pytest.mark.parametrize("spec", ["mcs:ratio=0.06", "fd", "cf2", "bd"])
+@pytest.mark.parametrize("spec", C_SPECS)
 def test_c_single_within_its_stated_bound(spec, vectors_by_spec, tmp_path):
     need(GCC is not None, "gcc not found: the exported C cannot be compiled")
     header = tmp_path / "gen_single.h"
@@ -351,7 +367,7 @@ for block in DATA.split("#"):
 '''
 
 
-@pytest.mark.parametrize("spec", ["mcs:ratio=0.06", "fd", "cf2", "cf2:wn=15,zeta=0.7,hold=1", "bd"])
+@pytest.mark.parametrize("spec", ["mcs:ratio=0.06", "fd", "cf2", "cf2:wn=15,zeta=0.7,hold=1", "bd", "sg"])
 def test_micropython_module_in_real_micropython(spec, sample_x, tmp_path):
     need(HAVE_MP_WASM, "Node.js or tests/ts/node_modules/@micropython missing (npm ci --prefix tests/ts)")
     fs = parse_filter_spec(spec)
@@ -382,7 +398,7 @@ def test_mpy_cross_compiles_the_module(native, tmp_path):
     need(HAVE_MPY_CROSS, "mpy-cross not installed (pip install 'mcs-replay[test]')")
     import mpy_cross
 
-    for spec in ("mcs:ratio=0.06", "fd", "cf2:hold=1", "bd"):
+    for spec in ("mcs:ratio=0.06", "fd", "cf2:hold=1", "bd", "sg"):
         path = tmp_path / "gen.py"
         run_cli(
             "export",
@@ -478,7 +494,7 @@ def test_from_a_tune_result_and_a_session(tmp_path):
     [
         ("levant", "sliding-mode"),
         ("ruckig", "Ruckig"),
-        ("sg", "FIR"),
+        ("sg:window=1,order=0", "setpoint itself"),
         ("mcs:ratio=1.5", "outside (0, 1)"),
         ("nope", "unknown filter"),
     ],

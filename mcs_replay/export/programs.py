@@ -28,6 +28,8 @@ from ..filters._cf2 import _hold as _cf2_hold
 from ..filters._cf2 import cf2_transition
 from ..filters._fd import _check as _fd_check
 from ..filters._mcs import mcs_coefficients, resolve_ratio
+from ..filters._sg import _check as _sg_check
+from ..filters._sg import sg_coefficients
 from ..spec import FilterSpec
 
 __all__ = ["EXPORTABLE", "NOT_EXPORTABLE", "Const", "Program", "evaluate", "op_counts", "program_for"]
@@ -91,14 +93,8 @@ NOT_EXPORTABLE: dict[str, str] = {
     "linear recursion",
     "ruckig": "a jerk-limited trajectory solved by the Ruckig library at every tick: not a fixed "
     "linear recursion",
-    "sg": "a window-long FIR (its linear form keeps the last `window` samples): export writes the "
-    "fixed recursions mcs, bd, fd and cf2 only",
 }
 """Why a registered generator cannot be exported (one line each)."""
-
-
-def _lit(v: float) -> str:
-    return repr(float(v))
 
 
 def _mcs(spec: FilterSpec, h0: float) -> dict[str, Any]:
@@ -241,13 +237,48 @@ def _cf2(spec: FilterSpec, h0: float) -> dict[str, Any]:
     )
 
 
+def _sg(spec: FilterSpec, h0: float) -> dict[str, Any]:
+    window, order = _sg_check(spec.params.get("window", 25), spec.params.get("order", 2))
+    if window < 2:
+        raise SpecError("sg with window = 1 is the setpoint itself (q = x, q' = q'' = 0): nothing to export")
+    W = sg_coefficients(window, order, h0)
+    past = [f"x{j}" for j in range(1, window)]
+    consts = []
+    step = []
+    for d, (out, unit) in enumerate((("qo", ""), ("d", ", 1/s"), ("dd", ", 1/s²"))):
+        if d > order:
+            step.append((out, "0.0"))
+            continue
+        terms = []
+        for j in range(window):
+            doc = f"weight of x[k-{j}] in derivative {d}{unit}"
+            consts.append(Const(f"W{d}_{j}", float(W[d, j]), doc))
+            terms.append(f"W{d}_{j} * {'x' if j == 0 else past[j - 1]}")
+        step.append((out, " + ".join(terms)))
+    step += [(past[j], past[j - 1]) for j in range(window - 2, 0, -1)] + [(past[0], "x")]
+    return dict(
+        equations=(
+            "Savitzky-Golay, one-sided (end-point) least-squares fit of a degree-"
+            f"{order} polynomial to the last {window} samples,",
+            "evaluated at the newest: q[k] = sum_j W0_j x[k-j], q'[k] = sum_j W1_j x[k-j], "
+            "q''[k] = sum_j W2_j x[k-j]",
+            "(Gorry, Anal. Chem. 62(6), 1990; samples before tick 0 are q0); a finite impulse response.",
+        ),
+        consts=tuple(consts),
+        states=tuple((n, "q0") for n in past),
+        step=tuple(step),
+        outputs=("qo", "d", "dd"),
+    )
+
+
 EXPORTABLE: dict[str, Callable[[FilterSpec, float], dict[str, Any]]] = {
     "mcs": _mcs,
     "bd": _bd,
     "fd": _fd,
     "cf2": _cf2,
+    "sg": _sg,
 }
-"""The generators export writes, by name."""
+"""The generators export writes, by name: the fixed recursions (and the FIR ``sg``)."""
 
 
 def program_for(spec: FilterSpec, rate_hz: float, notes: tuple[str, ...] = ()) -> Program:
