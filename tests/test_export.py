@@ -469,6 +469,19 @@ def test_from_a_table_known_answer(tmp_path):
     assert "Rate: 250.0 Hz" in out and "measured at 100 Hz" in out
 
 
+def test_from_a_table_leaves_out_what_sweep_leaves_out(tmp_path):
+    table = tmp_path / "t.csv"
+    header = "log,setting,filter,axis,ratio,rate_hz,istae,not_applicable\n"
+    table.write_text(header + "a.csv,mcs[ratio=0.1],mcs,angle,0.1,100.0,2.0,\n"
+                     "b.csv,mcs[ratio=0.1],mcs,angle,0.1,100.0,nan,istae\n"  # not the setting's NaN
+                     "a.csv,mcs[ratio=0.3],mcs,angle,0.3,100.0,2.1,\n"
+                     "b.csv,mcs[ratio=0.3],mcs,angle,0.3,100.0,nan,\n")  # the setting's NaN: +inf
+    out = run_cli("export", "--no-bench", "--from", str(table), check=True).stdout
+    assert "Generator: mcs:ratio=0.1 " in out and "best mean istae = 2 over 1 row(s)" in out
+    proc = run_cli("export", "--from", str(table), "--metric", "nosuch")
+    assert_one_line_error(proc.returncode, proc.stderr, "no column 'nosuch'", "t.csv")
+
+
 def test_from_a_tune_result_and_a_session(tmp_path):
     tune = tmp_path / "tune.json"
     tune.write_text(

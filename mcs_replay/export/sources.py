@@ -1,7 +1,8 @@
 """``export --from FILE``: the setting to export, read from what chose it.
 
 - a ``sweep --table`` (CSV or Parquet): the setting whose mean of the metric over its rows (logs and
-  axes) is best, ties broken by the worst, as ``sweep`` ranks (a NaN counting as +inf); the spec is
+  axes) is best, ties broken by the worst, as ``sweep`` ranks (a NaN counting as +inf, a row whose
+  ``not_applicable`` or ``not_meaningful`` cell names the metric left out); the spec is
   rebuilt from the row's ``filter`` and its parameter columns, or read from a ``spec`` column where
   the table has one;
 - a ``tune --json`` result: its ``best.spec`` (the gains in it are the controller's and stay out);
@@ -141,20 +142,24 @@ def best_of_table(path: Path, metric: str | None = None, axis: str | None = None
     for r in rows:
         groups.setdefault(str(r["setting"]), []).append(r)
 
-    def score(rs: Sequence[Mapping[str, Any]]) -> tuple[float, float]:
+    def scored(rs: Sequence[Mapping[str, Any]]) -> list[float]:
         vals = []
         for r in rs:
-            if metric in str(r.get("not_meaningful") or "").split(","):
+            left_out = f"{r.get('not_applicable') or ''},{r.get('not_meaningful') or ''}".split(",")
+            if metric in (s.strip() for s in left_out):  # as sweep: not the setting's NaN, left out
                 continue
             v = _float(r[metric])
             v = -v if higher else v
             vals.append(math.inf if math.isnan(v) else v)
-        if not vals:
-            return (math.inf, math.inf)
-        return (sum(vals) / len(vals), max(vals))
+        return vals
+
+    def score(rs: Sequence[Mapping[str, Any]]) -> tuple[float, float]:
+        vals = scored(rs)
+        return (sum(vals) / len(vals), max(vals)) if vals else (math.inf, math.inf)
 
     label, best_rows = min(groups.items(), key=lambda kv: score(kv[1]))
     mean, _ = score(best_rows)
+    n_scored = len(scored(best_rows))
     if not math.isfinite(mean):
         raise InputError(f"no setting has a finite {metric} in this table", source=src)
     first = best_rows[0]
@@ -184,7 +189,7 @@ def best_of_table(path: Path, metric: str | None = None, axis: str | None = None
     shown = -mean if higher else mean
     notes = [
         f"Chosen by --from {path.name}: setting {label}, best mean {metric} = {shown:.6g} over "
-        f"{len(best_rows)} row(s)" + (f" of axis {axis}" if axis else "") + "."
+        f"{n_scored} row(s)" + (f" of axis {axis}" if axis else "") + "."
     ]
     gains = str(first.get("gains") or "").strip()
     if gains:
