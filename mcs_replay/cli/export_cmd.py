@@ -22,10 +22,10 @@ def export(
     spec: Annotated[
         str | None,
         typer.Argument(
-            metavar="[SPEC]",
+            metavar="SPEC",
             show_default="from --from",
             help="The generator setting, as the other commands take it: mcs:ratio=0.06, "
-            "fd:tau=0.02,tau2=0.99, cf2:wn=20,zeta=0.9,hold=1, bd.",
+            "fd:tau=0.02,tau2=0.99, cf2:wn=20,zeta=0.9,hold=1, bd, sg:window=25,order=2.",
         ),
     ] = None,
     lang: Annotated[
