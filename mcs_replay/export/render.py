@@ -123,6 +123,11 @@ def header_lines(
             "  kernel to 1e-12 of each output's peak (tested); single-precision ports (most boards)",
             "  err as the C header's --float single states.",
         ]
+    if lang == "c":
+        lines += [
+            "Tested as compiled with -std=c99 (no fused multiply-add contraction); -ffp-contract=fast (GNU",
+            "  modes, FMA units) changes the last bits, and -ffast-math reorders the sums: do not use it.",
+        ]
     lines += [
         "Ticks as the Python kernel counts them: init(q0) is tick 0 (q = q0, q' = q'' = 0, the generator",
         "  at rest at q0); each later tick k >= 1 steps with the setpoint x_k and gets q_k, q'_k, q''_k.",
