@@ -20,30 +20,87 @@ from typing import TYPE_CHECKING, Annotated, Any, TypeVar
 import typer
 
 from ..io import ReadOptions
+from ..jobs.preflight import JobLimits
 from ..ticks import Window
 
 if TYPE_CHECKING:
     from ..signals import SignalSpec
     from ..sim import CompareMode
 
-__all__ = ["CompareOpt", "FilterOpt", "FrameOpt", "KinematicsOpt", "LogArg", "LogsArg", "MeasuredOpt",
-           "NoiseOpt", "PlantOpt", "PlantParamsOpt", "ProgressBar", "QuietOpt", "SeedOpt", "SetpointModeOpt",
-           "SetpointOpt", "Stages", "StepsOpt",
-           "compare_mode", "console", "err", "fmt", "log_options", "signal_specs", "step_detection",
-           "undefined_cell", "with_parameters"]
+__all__ = ["DEFAULT_CONNECT", "CompareOpt", "ConnectOpt", "FilterOpt", "FrameOpt", "KinematicsOpt", "LogArg",
+           "LogsArg", "MeasuredOpt", "NoiseOpt", "PlantOpt", "PlantParamsOpt", "PlotOpt", "ProgressBar",
+           "QuietOpt", "SeedOpt", "SetpointModeOpt", "SetpointOpt", "SpawnOpt", "Stages", "StepsOpt",
+           "compare_mode", "console", "err", "fmt", "live_target", "log_options", "preflight", "signal_specs",
+           "step_detection", "take_stdout", "undefined_cell", "with_parameters"]
 
 F = TypeVar("F", bound=Callable[..., Any])
+
+
+_STDOUT_TAKEN: list[bool] = [False]  # stdout carries data (--rrd -): the tables go to stderr
+
+
+def take_stdout(taken: bool = True) -> None:
+    """Say that stdout carries a recording (``--rrd -``): :func:`console` prints on stderr from now on.
+
+    Parameters
+    ----------
+    taken : bool
+        True: stdout is data; False: stdout is the tables' again.
+    """
+    _STDOUT_TAKEN[0] = taken
 
 
 def console() -> Any:
     """A console for stdout: the terminal's width, or a wide page when stdout is a file or a pipe.
 
     Markup and highlighting are off: every string printed (column names such as ``Roll [rad]``, topics,
-    selectors, titles) is shown as it is, never read as rich markup.
+    selectors, titles) is shown as it is, never read as rich markup. When stdout carries a recording
+    (:func:`take_stdout`), the console is stderr's.
     """
     from rich.console import Console
 
+    if _STDOUT_TAKEN[0]:
+        return Console(stderr=True, soft_wrap=True, markup=False, highlight=False)
     return Console(soft_wrap=True, width=None if sys.stdout.isatty() else 160, markup=False, highlight=False)
+
+
+DEFAULT_CONNECT = "rerun+http://127.0.0.1:9876/proxy"
+"""``--connect`` without an address: Rerun's default viewer (io.rerun_writer.DEFAULT_CONNECT, without
+importing it at start-up)."""
+
+PlotOpt = Annotated[Path | None, typer.Option(
+    "--plot", metavar="OUT.png|OUT.svg|OUT.html", show_default="not drawn",
+    help="A picture of the run, for those who do not open a viewer: the setpoints, the measured state and "
+    "every generator or run, against time (matplotlib: pip install 'mcs-replay[plot]').")]
+SpawnOpt = Annotated[bool, typer.Option(
+    "--spawn", show_default="off: no viewer started",
+    help="Start a Rerun viewer and stream the recording into it (as Rerun's examples' --spawn).")]
+ConnectOpt = Annotated[str | None, typer.Option(
+    "--connect", metavar="[ADDR]", show_default="not streamed",
+    help="Stream the recording into a running Rerun viewer at ADDR (default, with no ADDR: "
+    "rerun+http://127.0.0.1:9876/proxy, the viewer's own).")]
+
+
+def live_target(spawn: bool, connect: str | None) -> str | None:
+    """The viewer to stream into from ``--spawn`` and ``--connect``.
+
+    Parameters
+    ----------
+    spawn : bool
+        ``--spawn``.
+    connect : str or None
+        ``--connect``'s address.
+
+    Raises
+    ------
+    SpecError
+        If both are given.
+    """
+    if spawn and connect is not None:
+        from ..exceptions import SpecError
+
+        raise SpecError("give --spawn or --connect, not both")
+    return "spawn" if spawn else connect
 
 
 def err(text: str) -> None:
@@ -371,7 +428,9 @@ def log_options(*, read: Collection[str] | None = None, window: bool = True) -> 
 
     The options go before ``--quiet`` (or last); the command is called with a
     :class:`~mcs_replay.io.ReadOptions` as ``read`` and, with ``window``, a
-    :class:`~mcs_replay.ticks.Window` as ``window``.
+    :class:`~mcs_replay.ticks.Window` as ``window``. A command with a ``limits`` parameter also gets
+    the preflight's options (``--force``, ``--memory-budget``) as a
+    :class:`~mcs_replay.jobs.preflight.JobLimits` there.
 
     Parameters
     ----------
@@ -385,9 +444,9 @@ def log_options(*, read: Collection[str] | None = None, window: bool = True) -> 
     callable
         The decorator.
     """
-    groups = [("read", ReadOptions, read), *([("window", Window, None)] if window else [])]
-
     def decorate(func: F) -> F:
+        groups = [("read", ReadOptions, read), *([("window", Window, None)] if window else []),
+                  *([("limits", JobLimits, None)] if "limits" in inspect.signature(func).parameters else [])]
         added = {arg: _declared_options(cls, names) for arg, cls, names in groups}
         own = [p.replace(kind=inspect.Parameter.KEYWORD_ONLY)
                for p in inspect.signature(func, eval_str=True).parameters.values() if p.name not in added]
@@ -402,3 +461,53 @@ def log_options(*, read: Collection[str] | None = None, window: bool = True) -> 
         return with_parameters(func, [*own[:at], *new, *own[at:]], wrapper)
 
     return decorate
+
+
+def preflight(logs: Sequence[Path], outputs: Sequence[tuple[str, Path | None, tuple[str, ...]]], *,
+              read: ReadOptions, window: Window, limits: JobLimits, signals: int, generators: int,
+              runs: int = 0, plant_rate_hz: float | None = None) -> None:
+    """The preflight of a command with several logs (sweep, tune, fit): every output path, then each log's
+    job size, before any log is read.
+
+    Call it first thing in the command, before the job (the filter and replay jobs run the same checks
+    themselves). A log whose duration cannot be had cheaply (ULog, bags) is not size-checked here.
+
+    Parameters
+    ----------
+    logs : sequence of Path
+        The inputs.
+    outputs : sequence of (str, Path or None, tuple of str)
+        Each output as (its flag, its path or None if not asked for, the suffixes it may end in).
+    read : ReadOptions
+        How the logs are read.
+    window : Window
+        The rate and the window.
+    limits : JobLimits
+        ``--force`` and ``--memory-budget``.
+    signals : int
+        Setpoints (or the plant's axes).
+    generators : int
+        Generator settings evaluated per signal (a sweep's grid size; tune: the particles).
+    runs : int
+        Closed-loop runs per log (0: open loop).
+    plant_rate_hz : float, optional
+        The plant's control rate, the tick rate when ``--rate`` is not given.
+
+    Raises
+    ------
+    OutputError
+        A bad output path (:func:`mcs_replay.io.atomic.check_outputs`).
+    SpecError
+        A job refused for its size (:func:`mcs_replay.jobs.preflight.check_job_size`).
+    """
+    from ..io.atomic import OutputPath, check_outputs
+    from ..io.probe import probe_log
+    from ..jobs.preflight import check_job_size
+
+    check_outputs([OutputPath(p, flag, suffixes) for flag, p, suffixes in outputs], logs)
+    paths = [p for _, p, _ in outputs if p is not None]
+    rate = window.rate_hz if window.rate_hz is not None else plant_rate_hz
+    for log in logs:
+        check_job_size(probe_log(log, read), rate_hz=rate, start_s=window.start_s, end_s=window.end_s,
+                       signals=signals, generators=generators, runs=runs, outputs=paths, limits=limits,
+                       source=str(log))

@@ -1,7 +1,9 @@
 """Write a pipeline's signals and generator outputs to a Rerun recording (.rrd) with a ready-made layout.
 
 The recording has one timeline, ``log_time`` (timestamps: integer nanoseconds on
-the log's clock), and these entities per signal ``<signal>``:
+the log's clock; for a log whose clock is relative -- a CSV from 0 s, a ULog's time since boot:
+before :data:`RELATIVE_BEFORE_NS` -- durations on that clock, so that the viewer shows ``+12.5 s``
+rather than a date in 1970), and these entities per signal ``<signal>``:
 
 - ``<signal>/setpoint``: the raw setpoint samples, as logged (drawn as a zero-order hold);
 - ``<signal>/measured``: the raw measured samples, if the log has them;
@@ -35,18 +37,24 @@ if TYPE_CHECKING:
 
 __all__ = [
     "CLIP_RATIO",
+    "DEFAULT_CONNECT",
     "FILTER_COLORS",
     "MEASURED_COLOR",
+    "RELATIVE_BEFORE_NS",
     "SETPOINT_COLOR",
+    "SPAWN",
     "SPIKE_RATIO",
+    "STDOUT",
     "SUSTAIN",
     "TIMELINE",
     "Body3D",
     "Panel",
     "PanelGroup",
+    "Scatter",
     "Series",
     "build_blueprint",
     "entity_path",
+    "is_relative_clock",
     "robust_range",
     "send_series",
     "signal_panels",
@@ -56,6 +64,36 @@ __all__ = [
 
 TIMELINE = "log_time"
 """The timeline of every recording: timestamps on the log's clock (a :class:`Series` may use its own)."""
+
+STDOUT = "-"
+"""``--rrd -``: the recording goes to stdout."""
+SPAWN = "spawn"
+"""``live`` of ``--spawn``: start a viewer and stream into it."""
+DEFAULT_CONNECT = "rerun+http://127.0.0.1:9876/proxy"
+"""Where ``--connect`` streams without an address: Rerun's default viewer."""
+
+RELATIVE_BEFORE_NS = 315_532_800_000_000_000
+"""1980-01-01 in ns since the Unix epoch: a log that starts before is on a relative clock (no wall-clock
+log is that old), and its recording's timeline is a duration."""
+
+
+def is_relative_clock(start_ns: int) -> bool:
+    """Whether a log starting at ``start_ns`` (ns on its clock) is on a relative clock.
+
+    Parameters
+    ----------
+    start_ns : int
+        The log's first time, ns.
+    """
+    return int(start_ns) < RELATIVE_BEFORE_NS
+
+
+def _time_column(name: str, t_ns: np.ndarray, duration: bool) -> Any:
+    import rerun as rr
+
+    if duration:
+        return rr.TimeColumn(name, duration=np.asarray(t_ns, dtype=np.int64).astype("timedelta64[ns]"))
+    return rr.TimeColumn(name, timestamp=np.asarray(t_ns, dtype=np.int64).astype("datetime64[ns]"))
 
 Color = tuple[int, int, int]
 
@@ -153,6 +191,106 @@ class Body3D:
                          cr * cp * sy - sr * sp * cy, cr * cp * cy + sr * sp * sy], axis=1)
 
 
+@dataclass(frozen=True, eq=False)
+class Scatter:
+    """A scatter of two metrics, lower is better in both, with some points highlighted (a Pareto front).
+
+    Drawn in a 2-D view (static: it shows whatever the timeline) inside a frame with
+    ticks: x to the right, y upward, each on a log scale when its values span more
+    than :data:`mcs_replay.io.pareto_plot.LOG_SPAN`.
+    """
+
+    path: str
+    """The entity path under which the points, the front's line and the frame are logged."""
+    x: np.ndarray
+    """Shape (n,), float64: each point's x, in :attr:`x_label`'s unit (non-finite: not drawn)."""
+    y: np.ndarray
+    """Shape (n,), float64: each point's y."""
+    highlight: np.ndarray
+    """Shape (n,), bool: the front's points (drawn in color, labelled, joined in order of x)."""
+    labels: tuple[str, ...]
+    """Each point's label (shown on hover; on the highlighted points also their values)."""
+    x_label: str
+    """The x metric and unit."""
+    y_label: str
+    """The y metric and unit."""
+    color: Color = (230, 70, 70)
+    """The highlighted points' color."""
+
+
+_SCATTER_SIZE = 100.0
+"""The side of the square the scatter is drawn in, in view units."""
+
+
+def _scale(v: np.ndarray, log: bool) -> tuple[np.ndarray, float, float]:
+    """Map values to [0, 1] of the frame (log10 first on a log scale): the mapped values and the span."""
+    w = np.log10(np.where(v > 0, v, np.nan)) if log else v.astype(np.float64)
+    ok = np.isfinite(w)
+    lo, hi = (float(np.min(w[ok])), float(np.max(w[ok]))) if ok.any() else (0.0, 1.0)
+    if hi <= lo:
+        lo, hi = lo - 0.5, hi + 0.5
+    return (w - lo) / (hi - lo), lo, hi
+
+
+def _ticks(lo: float, hi: float, log: bool) -> list[tuple[float, str]]:
+    """Five ticks across the span: (position in [0, 1], text)."""
+    out = []
+    for f in np.linspace(0.0, 1.0, 5):
+        w = lo + f * (hi - lo)
+        value = 10.0 ** w if log else w
+        out.append((float(f), f"{value:.3g}"))
+    return out
+
+
+def _send_scatter(rec: rr.RecordingStream, sc: Scatter, out_path: Path) -> None:
+    """Log a scatter statically: frame, ticks, axis titles, the points and the front's line."""
+    import rerun as rr
+
+    from .pareto_plot import use_log_scale
+
+    x = np.asarray(sc.x, dtype=np.float64)
+    y = np.asarray(sc.y, dtype=np.float64)
+    hi_mask = np.asarray(sc.highlight, dtype=bool)
+    if not (x.shape == y.shape == hi_mask.shape and x.ndim == 1 and len(sc.labels) == x.size):
+        raise OutputError(f"a scatter needs x, y, highlight and labels of one length; got {x.shape}, "
+                          f"{y.shape}, {hi_mask.shape}, {len(sc.labels)}", source=str(out_path),
+                          where=f"scatter {sc.path}")
+    ok = np.isfinite(x) & np.isfinite(y)
+    xlog, ylog = use_log_scale(x[ok]), use_log_scale(y[ok])
+    fx, xlo, xhi = _scale(x, xlog)
+    fy, ylo, yhi = _scale(y, ylog)
+    ok &= np.isfinite(fx) & np.isfinite(fy)
+    side = _SCATTER_SIZE
+    px, py = fx * side, (1.0 - fy) * side  # a 2-D view's y grows downward: draw y upward
+    grey = (150, 150, 150)
+    rec.log(f"{sc.path}/frame", rr.LineStrips2D([[[0, 0], [0, side], [side, side]]], colors=[grey],
+                                                  radii=[-1.0]), static=True)
+    tx = _ticks(xlo, xhi, xlog)
+    ty = _ticks(ylo, yhi, ylog)
+    rec.log(f"{sc.path}/ticks", rr.Points2D(
+        [[f * side, side + 4.0] for f, _ in tx] + [[-4.0, (1.0 - f) * side] for f, _ in ty],
+        labels=[t for _, t in tx] + [t for _, t in ty], colors=[grey], radii=[-1.0]), static=True)
+    rec.log(f"{sc.path}/axis_titles", rr.Points2D(
+        [[side / 2, side + 12.0], [-4.0, -8.0]],
+        labels=[f"{sc.x_label}{' (log)' if xlog else ''} → lower is better",
+                f"↑ {sc.y_label}{' (log)' if ylog else ''}, lower is better"], colors=[grey], radii=[-0.5]),
+        static=True)
+    rest = ok & ~hi_mask
+    if rest.any():
+        labels = [sc.labels[i] for i in np.flatnonzero(rest)]
+        rec.log(f"{sc.path}/dominated", rr.Points2D(np.stack([px[rest], py[rest]], axis=1), colors=[grey],
+                                                    radii=[-3.0], labels=labels, show_labels=False),
+                static=True)
+    front = np.flatnonzero(ok & hi_mask)
+    front = front[np.lexsort((y[front], x[front]))]
+    if front.size:
+        pts = np.stack([px[front], py[front]], axis=1)
+        rec.log(f"{sc.path}/front_line", rr.LineStrips2D([pts], colors=[sc.color], radii=[-1.5]), static=True)
+        rec.log(f"{sc.path}/front", rr.Points2D(
+            pts, colors=[sc.color], radii=[-5.0],
+            labels=[f"{sc.labels[i]}: {x[i]:.4g}, {y[i]:.4g}" for i in front]), static=True)
+
+
 @dataclass(frozen=True)
 class Panel:
     """One view: a time series plot (the default), a 3-D view or a text document."""
@@ -165,7 +303,8 @@ class Panel:
     """A fixed y-range ``(lo, hi)``; None lets the viewer fit the data."""
     kind: str = "plot"
     """``"plot"``: the series at ``paths``; ``"3d"``: the bodies logged with :class:`Body3D`; ``"text"``: a
-    text given to :func:`write_recording` in ``texts``."""
+    text given to :func:`write_recording` in ``texts``; ``"scatter"``: the :class:`Scatter` at
+    ``paths[0]``."""
     legend: bool = True
     """Show the plot's legend."""
 
@@ -348,6 +487,11 @@ def _view(panel: Panel) -> rrb.View:
                                  contents=[f"+ /{p}/**" for p in panel.paths])
     if panel.kind == "text":
         return rrb.TextDocumentView(origin=f"/{panel.paths[0]}", name=panel.title)
+    if panel.kind == "scatter":
+        side = _SCATTER_SIZE
+        return rrb.Spatial2DView(origin=f"/{panel.paths[0]}", name=panel.title,
+                                 visual_bounds=rrb.VisualBounds2D(x_range=[-0.3 * side, 1.1 * side],
+                                                                  y_range=[-0.15 * side, 1.2 * side]))
     return rrb.TimeSeriesView(
         name=panel.title,
         origin="/",
@@ -397,7 +541,7 @@ def build_blueprint(groups: Sequence[PanelGroup], *, timeline: str = TIMELINE) -
     )
 
 
-def send_series(rec: rr.RecordingStream, s: Series, out_path: Path) -> None:
+def send_series(rec: rr.RecordingStream, s: Series, out_path: Path, *, duration: bool = False) -> None:
     """Log one series's style (static) and its samples (one column-wise send) to a recording.
 
     Parameters
@@ -408,6 +552,8 @@ def send_series(rec: rr.RecordingStream, s: Series, out_path: Path) -> None:
         The series.
     out_path : Path
         The recording's file, for the error message.
+    duration : bool
+        Send ``log_time`` as durations (a relative clock, :func:`is_relative_clock`), not timestamps.
 
     Raises
     ------
@@ -432,7 +578,7 @@ def send_series(rec: rr.RecordingStream, s: Series, out_path: Path) -> None:
     if not v.size:
         return
     if s.timeline == TIMELINE:
-        index = rr.TimeColumn(TIMELINE, timestamp=t.astype("datetime64[ns]"))
+        index = _time_column(TIMELINE, t, duration)
     else:
         index = rr.TimeColumn(s.timeline, sequence=t)
         v = np.where(np.isfinite(v), v, np.nan)
@@ -440,7 +586,7 @@ def send_series(rec: rr.RecordingStream, s: Series, out_path: Path) -> None:
 
 
 
-def _send_body(rec: rr.RecordingStream, b: Body3D, out_path: Path) -> None:
+def _send_body(rec: rr.RecordingStream, b: Body3D, out_path: Path, duration: bool = False) -> None:
     """Log a body: its whole trajectory (static), a cross for its arms, and its pose per tick."""
     import rerun as rr
 
@@ -462,21 +608,24 @@ def _send_body(rec: rr.RecordingStream, b: Body3D, out_path: Path) -> None:
     rec.log(f"{b.path}/body/frame", rr.Boxes3D(half_sizes=[[a, a / 8, a / 20], [a / 8, a, a / 20]],
                                                colors=[b.color, b.color], labels=[b.name, ""],
                                                fill_mode="Solid"), static=True)
-    index = rr.TimeColumn(TIMELINE, timestamp=t.astype("datetime64[ns]"))
+    index = _time_column(TIMELINE, t, duration)
     rec.send_columns(f"{b.path}/body", indexes=[index],
                      columns=rr.Transform3D.columns(translation=pos, quaternion=quat))
 
 
-def write_recording(out_path: Path, series: Sequence[Series], groups: Sequence[PanelGroup], *,
+def write_recording(out_path: Path | None, series: Sequence[Series], groups: Sequence[PanelGroup], *,
                     app_id: str = "mcs-replay", recording_name: str | None = None,
                     bodies: Sequence[Body3D] = (), texts: Mapping[str, str] | None = None,
-                    timeline: str = TIMELINE) -> None:
+                    timeline: str = TIMELINE, scatters: Sequence[Scatter] = (),
+                    properties: Mapping[str, Mapping[str, str]] | None = None,
+                    duration: bool = False, live: str | None = None) -> None:
     """Write series and a blueprint made of panel groups to an .rrd file.
 
     Parameters
     ----------
-    out_path : Path
-        The file to write (replaced if it exists).
+    out_path : Path or None
+        The file to write (replaced if it exists); ``-`` (:data:`STDOUT`): stream to stdout (for
+        ``| rerun -``); None: no file (``live`` only).
     series : sequence of Series
         Every series to log; each panel's paths should be among theirs.
     groups : sequence of PanelGroup
@@ -491,6 +640,17 @@ def write_recording(out_path: Path, series: Sequence[Series], groups: Sequence[P
         Entity path -> a text (shown by a ``"text"`` panel), logged once, statically.
     timeline : str
         The timeline the viewer starts on.
+    scatters : sequence of Scatter
+        Scatters for ``"scatter"`` panels (logged statically).
+    properties : mapping, optional
+        Recording properties: name -> (key -> text), each sent with ``send_property`` (shown in the
+        viewer's recording panel), e.g. the recovery record ``mcs_replay.recovery``
+        (:mod:`mcs_replay.io.recovery`).
+    duration : bool
+        ``log_time`` as durations (a log on a relative clock: :func:`is_relative_clock`).
+    live : str, optional
+        Stream to a viewer too: :data:`SPAWN` starts one (``--spawn``), else the gRPC address of a
+        running one (``--connect``, e.g. :data:`DEFAULT_CONNECT`).
 
     Raises
     ------
@@ -501,32 +661,57 @@ def write_recording(out_path: Path, series: Sequence[Series], groups: Sequence[P
 
     if not groups:
         raise OutputError("nothing to write: no panel", source=str(out_path))
+    to_stdout = out_path is not None and str(out_path) == STDOUT
+    if to_stdout and live is not None:
+        raise OutputError("--rrd - streams to stdout: give --spawn/--connect without it, or --rrd FILE",
+                          source=STDOUT)
+    if out_path is None and live is None:
+        raise OutputError("nothing to write: no file and no viewer")
+    where = str(out_path) if out_path is not None else str(live)
+    blueprint = build_blueprint(groups, timeline=timeline)
     rec = rr.RecordingStream(app_id, send_properties=True)
     try:
         try:
-            rec.save(str(out_path), default_blueprint=build_blueprint(groups, timeline=timeline))
-        except (OSError, RuntimeError) as e:  # rerun's "Failed to create file: ..."
-            raise OutputError(f"cannot write the Rerun recording: {e}", source=str(out_path)) from None
+            if to_stdout:
+                rec.stdout(default_blueprint=blueprint)  # for `| rerun -`
+            elif live is None:
+                rec.save(str(out_path), default_blueprint=blueprint)
+            else:
+                sinks: list[Any] = [rr.FileSink(str(out_path))] if out_path is not None else []
+                if live == SPAWN:  # a viewer of its own, as Rerun's examples' --spawn
+                    rec.spawn(connect=False)
+                    sinks.append(rr.GrpcSink())
+                else:
+                    sinks.append(rr.GrpcSink(live))
+                rec.set_sinks(*sinks, default_blueprint=blueprint)
+        except (OSError, RuntimeError, ValueError) as e:  # rerun's "Failed to create file: ..."
+            raise OutputError(f"cannot write the Rerun recording: {e}", source=where) from None
         if recording_name:
             rec.send_recording_name(recording_name)
+        for name, values in (properties or {}).items():
+            rec.send_property(name, rr.AnyValues(**{k: str(v) for k, v in values.items()}))
         for path, text in (texts or {}).items():
             rec.log(path, rr.TextDocument(text), static=True)
         for s in series:
-            send_series(rec, s, out_path)
+            send_series(rec, s, Path(where), duration=duration)
         for b in bodies:
-            _send_body(rec, b, out_path)
+            _send_body(rec, b, Path(where), duration)
+        for sc in scatters:
+            _send_scatter(rec, sc, Path(where))
         try:
             rec.flush()
         except (OSError, RuntimeError) as e:
-            raise OutputError(f"cannot write the Rerun recording: {e}", source=str(out_path)) from None
+            raise OutputError(f"cannot write the Rerun recording: {e}", source=where) from None
     finally:
         rec.disconnect()
-    if not Path(out_path).is_file():
+    if out_path is not None and not to_stdout and not Path(out_path).is_file():
         raise OutputError("the Rerun recording was not written", source=str(out_path))
 
 
-def write_rrd(out_path: Path, result: PipelineResult, *, app_id: str = "mcs-replay",
-              recording_name: str | None = None) -> None:
+def write_rrd(out_path: Path | None, result: PipelineResult, *, app_id: str = "mcs-replay",
+              recording_name: str | None = None,
+              properties: Mapping[str, Mapping[str, str]] | None = None,
+              duration: bool | None = None, live: str | None = None) -> None:
     """Write every signal's raw setpoint, measured state and generator outputs to an .rrd file.
 
     The recording opens on one column of three panels per signal (position:
@@ -541,14 +726,21 @@ def write_rrd(out_path: Path, result: PipelineResult, *, app_id: str = "mcs-repl
 
     Parameters
     ----------
-    out_path : Path
-        The file to write (replaced if it exists).
+    out_path : Path or None
+        The file to write (replaced if it exists); ``-``: stdout; None: no file (``live`` only).
     result : PipelineResult
         The pipeline's grid and per-signal results.
     app_id : str
         The Rerun application id.
     recording_name : str, optional
         The name the viewer shows for the recording.
+    properties : mapping, optional
+        Recording properties (:func:`write_recording`).
+    duration : bool, optional
+        ``log_time`` as durations; None: when the grid's origin is on a relative clock
+        (:func:`is_relative_clock`).
+    live : str, optional
+        Stream to a viewer too (:func:`write_recording`).
 
     Raises
     ------
@@ -563,7 +755,10 @@ def write_rrd(out_path: Path, result: PipelineResult, *, app_id: str = "mcs-repl
         s, g = signal_panels(sig, result.grid.t_ns)
         series.extend(s)
         groups.append(g)
-    write_recording(out_path, series, groups, app_id=app_id, recording_name=recording_name)
+    if duration is None:
+        duration = is_relative_clock(result.grid.origin_ns)
+    write_recording(out_path, series, groups, app_id=app_id, recording_name=recording_name,
+                    properties=properties, duration=duration, live=live)
 
 
 _TWIN_COLORS: dict[str, Color] = {"setpoint": (150, 150, 150), "recorded rate": (31, 119, 180),
@@ -606,4 +801,4 @@ def write_twin_rrd(out_path: Path, series: Mapping[str, Mapping[str, tuple[np.nd
             if paths:
                 panels.append(Panel(title=f"{axis} {kind}, {unit} (held-out part)", paths=tuple(paths)))
         groups.append(PanelGroup(name=axis, panels=tuple(panels)))
-    write_recording(out_path, out, groups, recording_name=title)
+    write_recording(out_path, out, groups, recording_name=title, duration=is_relative_clock(start_ns))
