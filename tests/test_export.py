@@ -478,6 +478,11 @@ def test_from_a_table_leaves_out_what_sweep_leaves_out(tmp_path):
                      "b.csv,mcs[ratio=0.3],mcs,angle,0.3,100.0,nan,\n")  # the setting's NaN: +inf
     out = run_cli("export", "--no-bench", "--from", str(table), check=True).stdout
     assert "Generator: mcs:ratio=0.1 " in out and "best mean istae = 2 over 1 row(s)" in out
+    table.write_text("log,setting,filter,axis,ratio,rate_hz,rms_qdd,not_meaningful\n"
+                     'a.csv,mcs[ratio=0.6],mcs,x,0.6,100.0,0.5,"{""rms_qdd"": ""ratio > 0.5""}"\n'
+                     "a.csv,mcs[ratio=0.2],mcs,x,0.2,100.0,0.9,{}\n")
+    out = run_cli("export", "--no-bench", "--from", str(table), "--metric", "rms_qdd", check=True).stdout
+    assert "Generator: mcs:ratio=0.2 " in out and "(1 setting(s) rms_qdd does not rank left out" in out
     proc = run_cli("export", "--from", str(table), "--metric", "nosuch")
     assert_one_line_error(proc.returncode, proc.stderr, "no column 'nosuch'", "t.csv")
 

@@ -2,7 +2,8 @@
 
 - a ``sweep --table`` (CSV or Parquet): the setting whose mean of the metric over its rows (logs and
   axes) is best, ties broken by the worst, as ``sweep`` ranks (a NaN counting as +inf, a row whose
-  ``not_applicable`` or ``not_meaningful`` cell names the metric left out); the spec is
+  ``not_applicable`` names the metric left out, a setting whose ``not_meaningful`` names it not
+  ranked); the spec is
   rebuilt from the row's ``filter`` and its parameter columns, or read from a ``spec`` column where
   the table has one;
 - a ``tune --json`` result: its ``best.spec`` (the gains in it are the controller's and stay out);
@@ -95,6 +96,20 @@ def _empty(v: Any) -> bool:
     return v is None or (isinstance(v, str) and not v.strip()) or (isinstance(v, float) and math.isnan(v))
 
 
+def _not_meaningful(row: Mapping[str, Any]) -> dict[str, str]:
+    """A row's ``not_meaningful`` (JSON: metric -> why it does not rank the setting); {} if none."""
+    text = row.get("not_meaningful")
+    if _empty(text):
+        return {}
+    if isinstance(text, Mapping):
+        return {str(k): str(v) for k, v in text.items()}
+    try:
+        data = json.loads(str(text))
+    except ValueError:
+        return {}
+    return {str(k): str(v) for k, v in data.items()} if isinstance(data, dict) else {}
+
+
 def best_of_table(path: Path, metric: str | None = None, axis: str | None = None) -> Chosen:
     """The best setting of a sweep's table.
 
@@ -145,13 +160,23 @@ def best_of_table(path: Path, metric: str | None = None, axis: str | None = None
     def scored(rs: Sequence[Mapping[str, Any]]) -> list[float]:
         vals = []
         for r in rs:
-            left_out = f"{r.get('not_applicable') or ''},{r.get('not_meaningful') or ''}".split(",")
-            if metric in (s.strip() for s in left_out):  # as sweep: not the setting's NaN, left out
-                continue
+            if metric in (s.strip() for s in str(r.get("not_applicable") or "").split(",")):
+                continue  # as sweep: a NaN that is not the setting's is left out
             v = _float(r[metric])
             v = -v if higher else v
             vals.append(math.inf if math.isnan(v) else v)
         return vals
+
+    excluded: dict[str, str] = {}  # as sweep: a setting the metric does not rank is not ranked
+    for label_, rs in groups.items():
+        for r in rs:
+            why = _not_meaningful(r).get(metric)
+            if why:
+                excluded.setdefault(label_, why)
+    if excluded and len(excluded) == len(groups):
+        raise InputError(f"{metric} is not meaningful for any setting: {next(iter(excluded.values()))}",
+                         source=src)
+    groups = {k: v for k, v in groups.items() if k not in excluded}
 
     def score(rs: Sequence[Mapping[str, Any]]) -> tuple[float, float]:
         vals = scored(rs)
@@ -191,6 +216,8 @@ def best_of_table(path: Path, metric: str | None = None, axis: str | None = None
         f"Chosen by --from {path.name}: setting {label}, best mean {metric} = {shown:.6g} over "
         f"{n_scored} row(s)" + (f" of axis {axis}" if axis else "") + "."
     ]
+    if excluded:
+        notes.append(f"({len(excluded)} setting(s) {metric} does not rank left out, as sweep does.)")
     gains = str(first.get("gains") or "").strip()
     if gains:
         notes.append(f"Measured with the controller gains {gains} (not in this file).")
