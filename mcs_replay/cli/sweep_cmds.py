@@ -8,6 +8,7 @@ from typing import Annotated, Any
 import typer
 
 from ..io import ReadOptions
+from ..jobs.preflight import DEFAULT_LIMITS, JobLimits
 from ..ticks import Window
 from .common import (
     CompareOpt,
@@ -25,6 +26,7 @@ from .common import (
     compare_mode,
     console,
     fmt,
+    preflight,
     signal_specs,
     step_detection,
 )
@@ -85,6 +87,9 @@ def sweep(
         "--cluster", metavar="tcp://HOST:PORT", show_default="local processes",
         help="Run on the workers of this Dask scheduler instead of "
         "local processes (pip install 'mcs-replay[cluster]'); the logs' signals are sent to them.")] = None,
+    keep_going: Annotated[bool, typer.Option(
+        "--keep-going", show_default="off", help="Skip a log that fails (each listed with why at the end) "
+        "instead of stopping at the first.")] = False,
     table: Annotated[Path | None, typer.Option(
         "--table", show_default="not written",
         help="Write one row per log × setting × axis: OUT.csv or OUT.parquet.")] = None,
@@ -101,6 +106,7 @@ def sweep(
         "--plot", metavar="FILE.png", show_default="not written",
         help="A PNG of the Pareto front, one panel per axis (needs matplotlib: pip install "
         "'mcs-replay[plot]').")] = None,
+    limits: JobLimits = DEFAULT_LIMITS,
     quiet: Annotated[bool, typer.Option(
         "--quiet", "-q", help="No progress on stderr (there is a progress bar when stderr is a terminal, "
         "plain lines otherwise).")] = False,
@@ -113,13 +119,19 @@ def sweep(
     from ..jobs.sweep import SweepJob, parse_pareto, run_sweep_job
     from ..sim import parse_noise
 
+    n_settings = _grid_size(grids)
+    preflight(list(logs), [("--table", table, (".csv", ".parquet")),
+                           ("--summary", summary, (".csv", ".parquet")),
+                           ("--rrd", rrd, (".rrd",)), ("--plot", plot, (".png",))],
+              read=read, window=window, limits=limits, signals=len(setpoint or []) or 1,
+              generators=n_settings, runs=n_settings if plant is not None else 0)
     job = SweepJob(
         logs=list(logs), setpoints=signal_specs(setpoint), measured=signal_specs(measured), grids=list(grids),
         plant=plant, setpoint_mode=setpoint_mode, frame=parse_frame(frame), kinematics=kinematics,
         gains=gains, compare=compare_mode(compare),
         noise=parse_noise(noise, seed), plant_params=plant_params, read=read, window=window, metric=metric,
         pareto=parse_pareto(pareto, plant is not None) if pareto else None,
-        jobs=jobs, cluster=cluster, table=table, summary=summary, rrd=rrd, plot=plot,
+        jobs=jobs, cluster=cluster, keep_going=keep_going, table=table, summary=summary, rrd=rrd, plot=plot,
         step_detection=step_detection(steps))
     bar = ProgressBar(quiet, unit="log × setting")
     try:
@@ -135,6 +147,22 @@ def sweep(
         from rich.text import Text
 
         console().print(Text(job.step_detection.describe()))
+    for _, why in report.skipped:  # the error names the log; the exit status stays 0 (the outputs are kept)
+        typer.echo(f"mcs-replay: skipped: {why}", err=True)
+    if report.skipped:
+        n = len(report.skipped) + len(report.logs)
+        typer.echo(f"mcs-replay: warning: {len(report.skipped)} of {n} logs skipped (--keep-going)", err=True)
+
+
+def _grid_size(grids: list[str]) -> int:
+    """The number of settings the grids expand to (1 if they do not parse: the job says why)."""
+    from ..exceptions import McsReplayError
+    from ..jobs.sweep_grid import expand_grids, parse_grid_spec
+
+    try:
+        return max(1, len(expand_grids([parse_grid_spec(g) for g in grids])))
+    except McsReplayError:
+        return 1
 
 
 def _print_best(report: Any) -> None:
