@@ -38,7 +38,8 @@ def test_map_keep_going_puts_the_error_in_the_failed_pieces_place(make):
         assert [str(o.error) for o in out if isinstance(o, PieceFailed)] == ["log1: piece 1 is odd",
                                                                               "log3: piece 3 is odd"]
         assert sorted(done) == list(range(5))
-        with pytest.raises(McsReplayError, match="piece 1 is odd"):
+        # without --keep-going the first failure to arrive stops the map: with two processes piece 1 or 3
+        with pytest.raises(McsReplayError, match=r"piece [13] is odd"):
             ex.map(_odd_fails, [(i,) for i in range(5)])
         with pytest.raises(ZeroDivisionError):  # a bug is not an input's failure: never skipped
             ex.map(_bug, [(1,)], keep_going=True)
