@@ -20,7 +20,7 @@ CORE = ("signals", "ticks", "spec", "pipeline", "filters", "plants", "controller
         "units", "orientation", "frames", "pairing", "pareto")
 """The numeric core: it may import only itself and ``exceptions``/``_resources``."""
 
-EDGES = ("io", "cli", "jobs")
+EDGES = ("io", "cli", "jobs", "export")
 
 
 def module_name(path: Path) -> str:
