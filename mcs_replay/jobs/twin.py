@@ -139,8 +139,27 @@ def _segments(t_ns: np.ndarray, flying: np.ndarray, start_ns: int, end_ns: int) 
     return [(max(a, start_ns), min(b, end_ns)) for a, b in out if min(b, end_ns) > max(a, start_ns)]
 
 
-def flown_segments(log: Path, read: Any, start_ns: int, end_ns: int,
-                   available: Mapping[str, Sequence[str]]) -> tuple[list[tuple[int, int]], str]:
+class _Streams:
+    """A log's streams read one selector at a time, each read once (a ULog is parsed anew by every read)."""
+
+    def __init__(self, log: Path, read: Any, available: Mapping[str, Sequence[str]]) -> None:
+        self.log, self.read, self.available = log, read, available
+        self._read: dict[str, Signal] = {}
+
+    def has(self, sel: str) -> bool:
+        """Whether the log lists ``sel`` among its numeric selectors."""
+        return any(sel in fields for fields in self.available.values())
+
+    def signal(self, sel: str) -> Signal:
+        """The stream ``sel`` (read on first use)."""
+        if sel not in self._read:
+            from ..io.readers import read_signals
+
+            self._read[sel] = read_signals(self.log, [parse_signal_spec(sel)], self.read).signals[0]
+        return self._read[sel]
+
+
+def flown_segments(streams: _Streams, start_ns: int, end_ns: int) -> tuple[list[tuple[int, int]], str]:
     """The segments the vehicle was flying, ns on the log's clock.
 
     In order of preference: ``vehicle_land_detected.landed`` = 0; else armed
@@ -149,14 +168,10 @@ def flown_segments(log: Path, read: Any, start_ns: int, end_ns: int,
 
     Parameters
     ----------
-    log : Path
-        The log.
-    read : ReadOptions
-        How to read it.
+    streams : _Streams
+        The log's streams (and the selectors it has).
     start_ns, end_ns : int
         The window.
-    available : Mapping
-        Topic -> its numeric selectors (what the log has).
 
     Returns
     -------
@@ -169,14 +184,7 @@ def flown_segments(log: Path, read: Any, start_ns: int, end_ns: int,
         If none of those signals is in the log, or they show no flight; the message says what the log shows
         and that ``--start/--end`` choose a part by hand.
     """
-    from ..io.readers import read_signals
-
-    def have(sel: str) -> bool:
-        return any(sel in fields for fields in available.values())
-
-    def signal(sel: str) -> Signal:
-        return read_signals(log, [parse_signal_spec(sel)], read).signals[0]
-
+    log, have, signal = streams.log, streams.has, streams.signal
     hint = "; give --start/--end to fit a part of the log you know was flown"
     min_ns = int(MIN_SEGMENT_S * 1e9)
     try:
@@ -214,16 +222,13 @@ def flown_segments(log: Path, read: Any, start_ns: int, end_ns: int,
     return segs, reason
 
 
-def _motors_off(log: Path, read: Any, segs: Sequence[tuple[int, int]],
-                available: Mapping[str, Sequence[str]]) -> str:
+def _motors_off(streams: _Streams, segs: Sequence[tuple[int, int]]) -> str:
     """A problem if the thrust stayed near zero over every segment fitted (the motors did not run), else
     ``""``."""
-    from ..io.readers import read_signals
-
-    sel = next((s for s in _THRUST if any(s in f for f in available.values())), None)
+    sel = next((s for s in _THRUST if streams.has(s)), None)
     if sel is None:
         return ""
-    thrust = read_signals(log, [parse_signal_spec(sel)], read).signals[0]
+    thrust = streams.signal(sel)
     inside = np.zeros(len(thrust), dtype=bool)
     for a, b in segs:
         inside |= (thrust.t_ns >= a) & (thrust.t_ns <= b)
@@ -233,17 +238,17 @@ def _motors_off(log: Path, read: Any, segs: Sequence[tuple[int, int]],
             "so the command did nothing to the rate and no twin can come from it")
 
 
-def _choose(kind: str, axis: str, given: Mapping[str, SignalSpec], available: Mapping[str, Sequence[str]],
-            required: bool, log: Path) -> SignalSpec | None:
+def _choose(kind: str, axis: str, given: Mapping[str, SignalSpec], streams: _Streams,
+            required: bool) -> SignalSpec | None:
     if axis in given:
         return given[axis]
     for sel in DEFAULT_SOURCES[kind][axis]:
-        if any(sel in fields for fields in available.values()):
+        if streams.has(sel):
             return parse_signal_spec(sel)
     if required:
         flag = {"setpoint": "-s", "measured": "-m", "command": "-u"}[kind]
         raise InputError(f"no {axis} {kind} ({' or '.join(DEFAULT_SOURCES[kind][axis])}) in the log; "
-                         f"give {flag} {axis}=SELECTOR", source=str(log))
+                         f"give {flag} {axis}=SELECTOR", source=str(streams.log))
     return None
 
 
@@ -277,7 +282,7 @@ def run_twin_fit_job(job: TwinFitJob, *, progress: Progress | None = None) -> Tw
         If a stream is missing, the log holds no flight, or too little of it to fit and validate.
     """
     from ..controllers.px4_rate import gains_from_px4
-    from ..io.atomic import atomic_output, check_not_input
+    from ..io.atomic import OutputPath, atomic_output, check_outputs
     from ..io.readers import log_info, numeric_fields, read_log_params, read_signals
     from ..sim.registry import get_plant, load_plant_params
 
@@ -288,20 +293,9 @@ def run_twin_fit_job(job: TwinFitJob, *, progress: Progress | None = None) -> Tw
     if not (0.05 <= job.holdout <= 0.9):
         raise SpecError(f"the held-out fraction must be within 0.05 and 0.9, got {job.holdout!r}",
                         where="--holdout")
-    outs = [p for p in (job.out, job.json_out, job.rrd) if p is not None]
-    for p, suffix in ((job.out, ".toml"), (job.json_out, ".json"), (job.rrd, ".rrd")):
-        if p is not None:
-            check_not_input(p, [job.log])
-            if p.suffix.lower() != suffix:
-                from ..exceptions import OutputError
-
-                raise OutputError(f"must end in {suffix}", source=str(p))
-            if not p.parent.is_dir():
-                from ..exceptions import OutputError
-
-                raise OutputError("its folder does not exist", source=str(p))
-    if len(set(map(str, outs))) != len(outs):
-        raise SpecError("two outputs are the same file", where="-o/--json/--rrd")
+    check_outputs([OutputPath(job.out, "-o", (".toml",), "the twin"),
+                   OutputPath(job.json_out, "--json", (".json",), "the report"),
+                   OutputPath(job.rrd, "--rrd", (".rrd",), "the Rerun recording")], [job.log])
     plant = get_plant("quadrotor-rate")
     base: RateTwinParams = load_plant_params(plant, job.plant_params)
     progress.stage(f"reading {job.log}")
@@ -320,12 +314,12 @@ def run_twin_fit_job(job: TwinFitJob, *, progress: Progress | None = None) -> Tw
     legacy = gain_fields.get("controller") == "px4-legacy"
     rate, rate_reason = _control_rate(job.window.rate_hz, px4, legacy)
     base = replace(base, **gain_fields, control_rate=rate)
-    available = numeric_fields(log_info(job.log, job.read))
+    log_streams = _Streams(job.log, job.read, numeric_fields(log_info(job.log, job.read)))
     streams: dict[str, dict[str, SignalSpec]] = {}
     for a in job.axes:
-        s = _choose("setpoint", a, job.setpoints, available, True, job.log)
-        m = _choose("measured", a, job.measured, available, True, job.log)
-        c = _choose("command", a, job.commands, available, False, job.log)
+        s = _choose("setpoint", a, job.setpoints, log_streams, True)
+        m = _choose("measured", a, job.measured, log_streams, True)
+        c = _choose("command", a, job.commands, log_streams, False)
         streams[a] = {"setpoint": s, "measured": m, **({"command": c} if c is not None else {})}
     specs = [spec for a in job.axes for spec in streams[a].values()]
     log = read_signals(job.log, specs, job.read)
@@ -336,7 +330,7 @@ def run_twin_fit_job(job: TwinFitJob, *, progress: Progress | None = None) -> Tw
         segs = [(start_ns, end_ns)]
         seg_reason = "--start/--end"
     else:
-        segs, seg_reason = flown_segments(job.log, job.read, start_ns, end_ns, available)
+        segs, seg_reason = flown_segments(log_streams, start_ns, end_ns)
     h0 = 1.0 / rate
     step_ns = round(h0 * 1e9)
     # the last tick at or after b
@@ -357,7 +351,7 @@ def run_twin_fit_job(job: TwinFitJob, *, progress: Progress | None = None) -> Tw
         acc += b - a
     to_s = lambda t: (np.asarray(t, dtype=np.int64) - log.start_ns) / 1e9  # noqa: E731
     t_s = to_s(t_ns)
-    motors_off = _motors_off(job.log, job.read, segs, available)
+    motors_off = _motors_off(log_streams, segs)
     progress.info(f"flown: {', '.join(f'{to_s(a):.1f}–{to_s(b):.1f} s' for a, b in segs)} ({seg_reason}); "
                   f"held out from {to_s(split_ns):.1f} s; controller at {rate:g} Hz ({rate_reason})")
     data: dict[str, AxisData] = {}

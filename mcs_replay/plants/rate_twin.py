@@ -242,17 +242,3 @@ def discretize(gain: float, damping: float, motor_tau: float,
     m[1, 3] = 1.0
     e = expm(m * h)
     return e[:2, :2].copy(), e[:2, 2].copy(), e[:2, 3].copy()
-
-
-def settling_note(params: RateTwinParams, axis: str) -> str:
-    """A few words on an axis's open-loop plant, for reports: its lag and its delay in ms.
-
-    Parameters
-    ----------
-    params : RateTwinParams
-        The twin.
-    axis : str
-        ``roll``, ``pitch`` or ``yaw``.
-    """
-    p = params.axis(axis)
-    return f"K {p['gain']:.4g} rad/s², τ_m {1e3 * p['motor_tau']:.3g} ms, T_d {1e3 * p['delay']:.3g} ms"

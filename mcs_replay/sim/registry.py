@@ -257,10 +257,11 @@ def _rate_twin() -> PlantDef:
 def _twin_note(path: Path) -> str:
     """The twin file's name, the log it was fitted to and its held-out figures per axis."""
     try:
-        data = tomllib.loads(Path(path).read_text())
+        text = Path(path).read_text()
+        data = tomllib.loads(text)
     except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError):
         return f"twin {Path(path).name}"
-    first = Path(path).read_text().splitlines()[0] if Path(path).stat().st_size else ""
+    first = text.splitlines()[0] if text else ""
     source = first.split(" to ", 1)[1] if " to " in first else "?"
     parts = []
     for axis, v in (data.get("validation") or {}).items():
