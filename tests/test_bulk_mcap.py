@@ -190,12 +190,9 @@ def test_run_text_is_the_plain_text() -> None:
 
 def test_the_typescript_reader_agrees_with_every_bulk_output(tmp_path: Path) -> None:
     """@mcap/core (streaming and indexed) reads what the bulk path writes, as the Python side does."""
-    from .test_independent_reader import HAVE_TS, IN_CI, assert_agree, ts_read
+    from .test_independent_reader import assert_agree, require_ts_reader, ts_read
 
-    if not HAVE_TS:
-        if IN_CI:
-            pytest.fail("MCS_REPLAY_CI=1 but the TypeScript reader is not installed")
-        pytest.skip("Node.js or tests/ts/node_modules missing")
+    require_ts_reader()
     from mcs_replay.io.rosbag_reader import bag_source
     from mcs_replay.io.ulog_mcap import ulog_source
 

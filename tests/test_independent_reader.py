@@ -38,14 +38,19 @@ HAVE_TS = NODE is not None and (TS / "node_modules" / "@mcap" / "core").is_dir()
 IN_CI = os.environ.get("MCS_REPLAY_CI") == "1"
 
 
-@pytest.fixture(scope="module", autouse=True)
-def _node_reader() -> None:
+def require_ts_reader() -> None:
+    """Skip the calling test without the TypeScript reader; under MCS_REPLAY_CI=1 fail instead."""
     if HAVE_TS:
         return
     why = "Node.js not found" if NODE is None else "tests/ts/node_modules missing (npm ci --prefix tests/ts)"
     if IN_CI:
         pytest.fail(f"MCS_REPLAY_CI=1 but {why}: the independent-reader comparison cannot run")
     pytest.skip(why)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _node_reader() -> None:
+    require_ts_reader()
 
 
 # ---------------------------------------------------------------------------------------------

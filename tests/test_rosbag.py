@@ -326,10 +326,7 @@ def test_out_mcap_of_a_rosbag2_decodes_as_ros2(outputs: dict) -> None:
 def test_independent_reader_accepts_the_outputs(outputs: dict) -> None:
     from . import test_independent_reader as ind
 
-    if not ind.HAVE_TS:
-        if ind.IN_CI:
-            pytest.fail("MCS_REPLAY_CI=1 but the TypeScript reader is not installed")
-        pytest.skip("Node.js or tests/ts/node_modules missing")
+    ind.require_ts_reader()
     paths = [outputs[name][kind] for name in ("bag", "db3") for kind in ("f.mcap", "r.mcap")]
     ts = ind.ts_read(paths)
     for p in paths:
