@@ -262,3 +262,43 @@ def test_linear_form_equals_the_filter(name, params, seed):
     expect = f(x, 0.01, q0=0.3, **params)
     assert_close_rel(run_linear_form(form, x), expect, rel=1e-11)
     assert_close_rel(run_linear_form(form.padded(4), x), expect, rel=1e-11)
+
+
+PLAIN_KERNELS = [  # (module, kernel name, filter, parameter sets)
+    ("_mcs", "_mcs_kernel", "mcs", [{}, {"ratio": 0.06}, {"ratio": 0.49}]),
+    ("_fd", "_fd_kernel", "fd", [{}, {"tau": 0.008, "tau2": 1.4e-4}]),
+    ("_cf2", "_cf2_kernel", "cf2", [{}, {"hold": 1}, {"wn": 200.0, "zeta": 0.3}]),
+    ("_levant", "_levant_kernel", "levant", [{}, {"L": 5.0, "substeps": 3}]),
+]
+
+
+@pytest.mark.parametrize(("module", "kernel", "name", "param_sets"), PLAIN_KERNELS)
+@pytest.mark.parametrize("seed", range(3))
+def test_plain_kernel_equals_compiled_to_the_bit(monkeypatch, module, kernel, name, param_sets, seed):
+    # small jobs run the kernels as plain Python (filters/_jit.py): the same numbers as numba's, every bit
+    import importlib
+
+    mod = importlib.import_module(f"mcs_replay.filters.{module}")
+    k = getattr(mod, kernel)
+    x = random_inputs(seed, 2000)
+    x[::97] *= 1e-300 if seed == 2 else 1.0  # subnormal-range values among the rest
+    for params in param_sets:
+        outs = []
+        for impl in (k.py_func, k.compiled()):
+            monkeypatch.setattr(mod, kernel, impl)
+            outs.append(FILTERS[name](x, 0.005, q0=0.25, **params))
+        for a, b in zip(*outs, strict=True):
+            assert np.array_equal(a.view(np.int64), b.view(np.int64)), (name, params)
+
+
+def test_small_jobs_run_plain_then_numba_takes_over():
+    # in a fresh process: a small call never imports numba; past the budget the compiled kernel runs
+    import subprocess
+    import sys
+
+    code = ("import sys, numpy as np; from mcs_replay.filters import mcs, _jit; "
+            "x = np.cumsum(np.ones(1000)); a = mcs(x, 0.01); print('numba' in sys.modules); "
+            "b = mcs(np.cumsum(np.ones(_jit.PLAIN_BUDGET + 1)), 0.01); print('numba' in sys.modules); "
+            "c = mcs(x, 0.01); print(bool((a.q == c.q).all() and (a.qdd == c.qdd).all()))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.split() == ["False", "True", "True"]

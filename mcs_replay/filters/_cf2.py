@@ -181,7 +181,7 @@ def cf2_reference(x: np.ndarray, h0: float, wn: float = DEFAULT_WN, zeta: float 
     return FilterOutput(q, qd, qdd)
 
 
-@jit_kernel
+@jit_kernel(plain_work=lambda x, *_: x.shape[0])
 def _cf2_kernel(x, q0, h0, foh, lag, p11, p12, p21, p22, c1, c2, q, qd, qdd):  # pragma: no cover - compiled
     pos = q0
     vel = 0.0

@@ -90,7 +90,7 @@ def fd(x: np.ndarray, h0: float, tau: float = DEFAULT_TAU, tau2: float = DEFAULT
     return FilterOutput(q, qd, qdd)
 
 
-@jit_kernel
+@jit_kernel(plain_work=lambda x, *_: x.shape[0])
 def _fd_kernel(x, q0, h0, tau, tau2, qd, qdd):  # pragma: no cover - compiled
     x1 = q0
     x2 = q0

@@ -100,7 +100,7 @@ def levant_reference(x: np.ndarray, h0: float, L: float = DEFAULT_L, substeps: i
     return FilterOutput(q, qd, qdd)
 
 
-@jit_kernel
+@jit_kernel(plain_work=lambda x, q0, dt, substeps, *_: x.shape[0] * substeps)
 def _levant_kernel(x, q0, dt, substeps, k2, k1, k0, q, qd, qdd):  # pragma: no cover - compiled
     z0 = q0
     z1 = 0.0

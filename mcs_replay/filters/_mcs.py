@@ -185,7 +185,7 @@ def mcs_reference(x: np.ndarray, h0: float, ratio: float | str | None = None,
     return FilterOutput(np.array(q), np.array(q_dot), np.array(q_dot_dot))
 
 
-@jit_kernel
+@jit_kernel(plain_work=lambda x, *_: x.shape[0])
 def _mcs_kernel(x, q0, a1, a2, b1, b2, c1, c2, q, qd, qdd):  # pragma: no cover - compiled
     qk = q0
     vk = 0.0
