@@ -146,6 +146,22 @@ def _lag_error(x: np.ndarray, q: np.ndarray, lag: int) -> float:
     return float(np.mean((q[lag:] - x[: n - lag]) ** 2))
 
 
+def _next_fast_len(n: int) -> int:
+    """The smallest 2^a 3^b 5^c >= ``n``: a length the FFT takes quickly."""
+    best = 1 << max(0, (n - 1).bit_length())
+    p5 = 1
+    while p5 < best:
+        p35 = p5
+        while p35 < best:
+            p = p35
+            while p < n:
+                p *= 2
+            best = min(best, p)
+            p35 *= 3
+        p5 *= 5
+    return best
+
+
 def _lag_errors(x: np.ndarray, q: np.ndarray, lmax: int) -> np.ndarray:
     """mean (q[k] - x[k-L])² for L = 0..lmax: exact near the minimum, an upper-bounded estimate elsewhere.
 
@@ -156,11 +172,9 @@ def _lag_errors(x: np.ndarray, q: np.ndarray, lmax: int) -> np.ndarray:
     n = x.size
     if lmax < _DIRECT_LAGS or not (np.all(np.isfinite(x)) and np.all(np.isfinite(q))):
         return np.array([_lag_error(x, q, lag) for lag in range(lmax + 1)])
-    from scipy import fft
-
     lags = np.arange(lmax + 1)
-    m = fft.next_fast_len(n + lmax + 1, real=True)
-    cross = fft.irfft(fft.rfft(q, m) * np.conj(fft.rfft(x, m)), m)[: lmax + 1]  # sum_k q[k] x[k-L]
+    m = _next_fast_len(n + lmax + 1)  # numpy's FFT: no scipy import for a command's summary (start-up)
+    cross = np.fft.irfft(np.fft.rfft(q, m) * np.conj(np.fft.rfft(x, m)), m)[: lmax + 1]  # sum_k q[k] x[k-L]
     q2 = np.cumsum((q * q)[::-1])[::-1]   # q2[L] = sum_{k >= L} q[k]²
     x2 = np.cumsum(x * x)                 # x2[j] = sum_{k <= j} x[k]²
     count = n - lags
@@ -579,13 +593,23 @@ def _find_steps_reference(t: np.ndarray, x: np.ndarray, initial: float | None, a
 
 
 def _forward_extremes(x: np.ndarray, m: int) -> tuple[np.ndarray, np.ndarray]:
-    """max and min of ``x[i : i + m]`` for every ``i <= n - m`` (shape (n - m + 1,) each)."""
-    from scipy.ndimage import maximum_filter1d, minimum_filter1d
+    """max and min of ``x[i : i + m]`` for every ``i <= n - m`` (shape (n - m + 1,) each).
 
+    By blocks of ``m`` (van Herk, Gil & Werman): the window from ``i`` is the suffix of its block and the
+    prefix of the next, so two running extremes per block give every window's in O(n) -- the same
+    numbers as a window-by-window search, without importing scipy.ndimage at start-up.
+    """
     n = x.size
-    hi = maximum_filter1d(x, m, mode="nearest", origin=-(m // 2))[: n - m + 1]
-    lo = minimum_filter1d(x, m, mode="nearest", origin=-(m // 2))[: n - m + 1]
-    return hi, lo
+    k = -(-n // m)
+    out = []
+    for op, pad in ((np.maximum, -np.inf), (np.minimum, np.inf)):
+        blocks = np.full(k * m, pad)
+        blocks[:n] = x
+        blocks = blocks.reshape(k, m)
+        prefix = op.accumulate(blocks, axis=1).ravel()
+        suffix = op.accumulate(blocks[:, ::-1], axis=1)[:, ::-1].ravel()
+        out.append(op(suffix[: n - m + 1], prefix[m - 1: n]))
+    return out[0], out[1]
 
 
 def _find_steps(t: np.ndarray, x: np.ndarray, initial: float | None, amp_min: float,

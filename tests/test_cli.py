@@ -36,6 +36,20 @@ def test_help_does_not_import_heavy_modules():
     assert out.strip() == "[]"
 
 
+def test_filter_on_a_small_csv_imports_no_numba_pandas_scipy_or_rerun(tmp_path):
+    # start-up: a small CSV job runs the plain kernels, the plain CSV reader and writer, numpy's FFT
+    heavy = ("numba", "pandas", "scipy", "rerun", "pyarrow", "mcap", "llvmlite")
+    args = ["filter", str(HELI), "-s", "setpoint", "-m", "angle", "-f", "mcs", "-f", "fd", "-f", "cf2",
+            "-f", "levant", "-q", "-o", str(tmp_path / "out.csv")]
+    code = ("import sys\nfrom mcs_replay.cli import main\ntry:\n    main(sys.argv[1:])\n"
+            "except SystemExit as e:\n    assert e.code in (0, None), e.code\n"
+            f"print(sorted(m for m in {heavy!r} if m in sys.modules), file=sys.stderr)")
+    proc = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stderr.strip().splitlines()[-1] == "[]"
+    assert "setpoint" in proc.stdout and (tmp_path / "out.csv").stat().st_size > 0
+
+
 @pytest.fixture
 def heli_csv(tmp_path) -> Path:
     p = tmp_path / "h.csv"

@@ -89,3 +89,95 @@ def test_csv_output_round_trips(tmp_path):
     run = result.signals[0].runs[0]
     for key, arr in zip(("q", "qd", "qdd"), run.output, strict=True):
         np.testing.assert_array_equal(frame[f"sp/mcs/{key}"].to_numpy(), arr)  # shortest repr round-trips
+
+
+# The reader's two paths: pandas' (every CSV, every error) and the plain one (the common CSV, no pandas).
+
+def _same_log(a, b) -> None:
+    assert (a.start_ns, a.end_ns, a.notes, a.format) == (b.start_ns, b.end_ns, b.notes, b.format)
+    assert len(a.signals) == len(b.signals)
+    for x, y in zip(a.signals, b.signals, strict=True):
+        assert (x.name, x.source) == (y.name, y.source)
+        assert x.t_ns.dtype == y.t_ns.dtype == np.int64 and np.array_equal(x.t_ns, y.t_ns)
+        assert x.values.dtype == y.values.dtype and np.array_equal(x.values.view(np.int64), y.values.view(np.int64))
+
+
+def _both_paths(path, spec_texts, options=ReadOptions()):
+    from mcs_replay.io import csv_reader
+
+    s = specs(*spec_texts)
+    return csv_reader._read_plain(path, s, options), csv_reader._read_general(path, s, options)
+
+
+PLAIN_CASES = [  # (file text, selectors, options): every one read by the plain path
+    ("t,a,b\n0,1,2\n0.01,3,4\n0.02,5,6\n", ["a", "x=b*2"], ReadOptions()),
+    ("t;a\n0;1.5\n0.01;-2.25e-3\n", ["a"], ReadOptions()),
+    ("t\ta\r\n0\t1\r\n0.01\t2\r\n", ["a"], ReadOptions()),
+    ("stamp,v\n1700000000123456789,1\n1700000000123456790,2\n", ["v"],
+     ReadOptions(time_column="stamp", time_unit=TimeUnit.NS)),
+    ("t,v,mode\n+5,007,MANUAL\n6,-0,x y\n7,.5,\n", ["v"], ReadOptions()),
+    ("t,v\n0,1.\n1,+.5e-3\n2,1E+3\n3,-0.0\n4,123456789012345678901234567890\n", ["v"], ReadOptions()),
+    ("# mcs_replay.recovery note=x\nt,v\n0,1\n1,2", ["v"], ReadOptions(recover=True)),
+    ("t,qw,qx,qy,qz\n0,1,0,0,0\n0.1,0,0,0,0\n0.2,0.7071067811865476,0.7071067811865476,0,0\n",
+     ["roll(qw,qx,qy,qz)"], ReadOptions(skip_bad=True)),
+]
+
+
+@pytest.mark.parametrize(("text", "sels", "options"), PLAIN_CASES)
+def test_plain_path_reads_what_pandas_reads_to_the_bit(tmp_path, text, sels, options):
+    p = write(tmp_path / "a.csv", text)
+    plain, general = _both_paths(p, sels, options)
+    assert plain is not None
+    _same_log(plain, general)
+
+
+@pytest.mark.parametrize("text", [
+    't,"a"\n0,1\n1,2\n', "t,a\n0,1\n\n1,2\n", "t,a\n0, 1\n1,2\n", "t,a\n0,1\n1,nan\n", "t,a\n0,1\n1,\n",
+    "t,a\n0,1\n1,2,3\n", "t,a\n0,1\n1\n", "t;a\n0;1,5\n1;2,5\n", "t,a\n0,1_0\n1,2\n", "t,a\n0,1e999\n1,2\n",
+    "t,a\n0,1\n1,x\n", "t,a,a\n0,1,2\n", "\ufefft,a\n0,1\n1,2\n", "t,a\n1,1\n0,2\n",
+    "t,a\n0,1\n1,2\n\n", "t,a\n0,1\r1,2\n", "t,a\n9223372036854775808,1\n9223372036854775809,2\n",
+])
+def test_plain_path_leaves_the_rest_to_pandas(tmp_path, text):
+    # quoting, blank lines, spaces, NaN, empty cells, ragged rows, decimal commas, odd numbers, errors
+    from mcs_replay.io.csv_reader import _read_plain
+
+    p = write(tmp_path / "a.csv", text)
+    assert _read_plain(p, specs("a"), ReadOptions()) is None
+
+
+def test_plain_path_on_every_sample_and_real_csv(tmp_path):
+    from .conftest import ACSL_CSV, SAMPLES
+
+    cases = [(SAMPLES / "helicopter_telemetry.csv", ["setpoint", "angle", "u"], ReadOptions()),
+             (ACSL_CSV, ["User-defined position x [m]", "yaw=User-defined yaw [rad]"],
+              ReadOptions(time_column="Current time [s]")),
+             (ACSL_CSV, ["User-defined position z [m]"], ReadOptions(time_column="Initial timestamp",
+                                                                   time_unit=TimeUnit.US))]
+    for path in sorted((SAMPLES.parent / "tests" / "data" / "px4_ulog2csv").glob("*.csv")):
+        cases.append((path, ["roll_body", "roll(q_d[0],q_d[1],q_d[2],q_d[3])"],
+                      ReadOptions(time_column="timestamp", time_unit=TimeUnit.US)))
+    for path, sels, options in cases:
+        plain, general = _both_paths(path, sels, options)
+        assert plain is not None, path
+        _same_log(plain, general)
+
+
+def test_bad_rows_read_by_the_public_reader_name_the_row_as_before(tmp_path):
+    # the plain path hands a bad file to pandas' path, which names the place as it always did
+    p = write(tmp_path / "bad.csv", "t,a\n0,1\n0.1,x\n")
+    with pytest.raises(InputError, match="row 3"):
+        read_csv_signals(p, specs("a"))
+
+
+def test_csv_writer_bytes_equal_pandas_to_csv(tmp_path):
+    from mcs_replay.io.csv_writer import _write_frame, _write_table
+
+    rng = np.random.default_rng(0)
+    v = np.concatenate([rng.normal(size=3000) * 10.0 ** rng.integers(-30, 30, size=3000),
+                        [1e16, 1e15, 1e-5, 1e-4, 5e-324, 1.7976931348623157e308, -0.0, np.nan, np.inf, -np.inf]])
+    data = {"t": [str(i) for i in range(v.size)], "a,b": v, 'c"d': rng.integers(-9, 9, size=v.size),
+            "Roll [rad]/mcs/q": v[::-1].copy()}
+    for comments in ([], ["# mcs_replay.recovery a=1"]):
+        _write_table(tmp_path / "ours.csv", data, comments)
+        _write_frame(tmp_path / "pandas.csv", pd.DataFrame(data), comments)
+        assert (tmp_path / "ours.csv").read_bytes() == (tmp_path / "pandas.csv").read_bytes()

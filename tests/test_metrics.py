@@ -331,3 +331,16 @@ def test_open_loop_overshoot_and_steps():
 def test_rms():
     assert rms(np.array([3.0, -3.0, 3.0, -3.0])) == pytest.approx(3.0)
     assert math.isnan(rms(np.array([])))
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_forward_extremes_equal_a_window_by_window_search(seed):
+    from mcs_replay.metrics import _forward_extremes
+
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(1, 400))
+    x = np.round(rng.normal(size=n), 1)  # ties among the values too
+    for m in sorted({1, 2, 3, n // 3 + 1, n // 2 + 1, n}):
+        hi, lo = _forward_extremes(x, m)
+        assert hi.tolist() == [float(np.max(x[i:i + m])) for i in range(n - m + 1)]
+        assert lo.tolist() == [float(np.min(x[i:i + m])) for i in range(n - m + 1)]

@@ -15,17 +15,20 @@ import csv
 import difflib
 import re
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
-from ..exceptions import InputError, McsReplayWarning, SelectorError
+from ..exceptions import InputError, McsReplayError, McsReplayWarning, SelectorError
 from ..orientation import apply_transform, invalid_quaternions
 from ..signals import Signal, SignalSpec
 from . import DEFAULT_READ, LogFormat, LogSignals, ReadOptions, TimeUnit
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 __all__ = ["FAR_OUTSIDE", "PLAUSIBLE_RATE_HZ", "TIME_COLUMNS", "csv_info", "read_csv_signals",
            "time_unit_hint"]
@@ -91,6 +94,8 @@ def _sniff(path: Path) -> tuple[_Dialect, list[str], list[str] | None]:
 
 def _header(path: Path) -> tuple[list[str], _Dialect]:
     """The column names and the dialect; duplicate names and a first row longer than the header are errors."""
+    import pandas as pd
+
     dialect, raw, row = _sniff(path)
     try:
         cols = list(pd.read_csv(path, nrows=0, sep=dialect.sep, skiprows=dialect.skip).columns)
@@ -122,6 +127,8 @@ _PARSER_LINE_RE = re.compile(r"Expected (\d+) fields in line (\d+), saw (\d+)")
 def _read_frame(path: Path, dialect: _Dialect) -> pd.DataFrame:
     """The whole table, every row checked: a row with more fields than the header is an error naming its
     line, unless the extra fields are all empty (a delimiter at the end of every row)."""
+    import pandas as pd
+
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("error", pd.errors.ParserWarning)
@@ -151,6 +158,8 @@ def _raise_parser_error(path: Path, dialect: _Dialect, e: Exception) -> None:
 def _trailing_empty_fields(path: Path, dialect: _Dialect, n_extra: int) -> pd.DataFrame:
     """Rows longer than the header by up to ``n_extra`` fields: read with those fields named, and refuse a
     row whose extra fields are not all empty (naming its line)."""
+    import pandas as pd
+
     cols = [str(c) for c in pd.read_csv(path, nrows=0, sep=dialect.sep, skiprows=dialect.skip).columns]
     extra = [f"\x00extra{k}" for k in range(max(1, n_extra))]
     try:
@@ -188,6 +197,8 @@ _TIME_NAME_RE = re.compile(r"(^|[\s_./\-])(t|time|timestamp|stamp|secs?|seconds?
 
 def _time_candidates(frame: pd.DataFrame, cols: Sequence[str]) -> list[str]:
     """Columns that could be the time: a time word or unit in the name, numeric, increasing, not constant."""
+    import pandas as pd
+
     out = []
     for c in cols:
         if not _TIME_NAME_RE.search(str(c)) or c not in frame:
@@ -283,6 +294,8 @@ _NON_FINITE_WORDS = {"nan", "+nan", "-nan", "inf", "+inf", "-inf", "infinity", "
 
 def _raw_column(path: Path, col: str, dialect: _Dialect = _Dialect()) -> pd.Series:
     """A column's cells as written in the file (pandas turns ``nan``, ``NA``, ... into NaN)."""
+    import pandas as pd
+
     try:
         return pd.read_csv(path, usecols=[col], dtype=str, keep_default_na=False, low_memory=False,
                            sep=dialect.sep, index_col=False, skiprows=dialect.skip)[col]
@@ -297,6 +310,8 @@ def _numeric(path: Path, frame: pd.DataFrame, col: str, *, t_ns: np.ndarray | No
     With ``skip_bad`` empty and non-finite cells (``nan``, ``inf``, ``NA``, ...) are NaN in the
     result instead; text that is no number at all is still an error.
     """
+    import pandas as pd
+
     raw = frame[col]
     values = pd.to_numeric(raw, errors="coerce").to_numpy(dtype=np.float64)
     bad = ~np.isfinite(values)
@@ -321,6 +336,8 @@ def _numeric(path: Path, frame: pd.DataFrame, col: str, *, t_ns: np.ndarray | No
 
 def _times_ns(path: Path, frame: pd.DataFrame, col: str, unit: TimeUnit,
               dialect: _Dialect = _Dialect()) -> np.ndarray:
+    import pandas as pd
+
     raw = frame[col]
     limit = np.iinfo(np.int64).max // unit.ns  # int64 nanoseconds: about +-292 years
     if pd.api.types.is_integer_dtype(raw.dtype):
@@ -392,6 +409,14 @@ def read_csv_signals(path: Path, specs: Sequence[SignalSpec],
         non-numeric cell (naming the row), timestamps that go backwards, no rows.
     """
     path = Path(path)
+    plain = _read_plain(path, specs, options)
+    if plain is not None:
+        return plain
+    return _read_general(path, specs, options)
+
+
+def _read_general(path: Path, specs: Sequence[SignalSpec], options: ReadOptions) -> LogSignals:
+    """:func:`read_csv_signals` through pandas: every CSV, every error named."""
     cols, dialect = _header(path)
     frame = None
     if options.time_column is None and not any(c.strip().lower() in TIME_COLUMNS for c in cols):
@@ -413,16 +438,27 @@ def read_csv_signals(path: Path, specs: Sequence[SignalSpec],
     if hint is not None:
         raise InputError(hint, source=str(path), where=f"column {tcol!r}")
     columns: dict[str, np.ndarray] = {}
+
+    def column(c: str) -> np.ndarray:
+        if c not in columns:
+            columns[c] = _numeric(path, frame, c, t_ns=t_ns, skip_bad=options.skip_bad, dialect=dialect)
+        return columns[c]
+
+    return _log_signals(path, specs, needs, column, t_ns, options, notes)
+
+
+def _log_signals(path: Path, specs: Sequence[SignalSpec], needs: dict[SignalSpec, list[str]],
+                 column: Callable[[str], np.ndarray], t_ns: np.ndarray, options: ReadOptions,
+                 notes: list[str]) -> LogSignals:
+    """The signals of ``specs`` from their columns (``column(name)``: float64, NaN where dropped)."""
     signals = []
     for s in specs:
-        for c in needs[s]:
-            if c not in columns:
-                columns[c] = _numeric(path, frame, c, t_ns=t_ns, skip_bad=options.skip_bad, dialect=dialect)
+        cols_s = [column(c) for c in needs[s]]
         keep = np.ones(t_ns.shape, dtype=bool)
-        for c in needs[s]:
-            keep &= np.isfinite(columns[c])
+        for v in cols_s:
+            keep &= np.isfinite(v)
         if options.skip_bad and s.transform is not None and s.transform.takes_quaternion:
-            keep &= ~invalid_quaternions(np.column_stack([columns[c] for c in needs[s]]))  # PX4's all-zero q
+            keep &= ~invalid_quaternions(np.column_stack(cols_s))  # PX4's all-zero q
         rows = np.flatnonzero(~keep)
         if rows.size:
             if rows.size == keep.size:
@@ -435,10 +471,10 @@ def read_csv_signals(path: Path, specs: Sequence[SignalSpec],
                          f"(t = {(t_ns[rows[0]] - t_ns[0]) / 1e9:.6g} s)")
         s_t = t_ns if not rows.size else t_ns[keep]
         if s.transform is None:
-            values = columns[s.selector][keep] if rows.size else columns[s.selector]
+            values = cols_s[0][keep] if rows.size else cols_s[0]
         else:
-            raw = np.column_stack([columns[c][keep] for c in needs[s]]) if s.transform.takes_quaternion \
-                else columns[needs[s][0]][keep]
+            raw = np.column_stack([v[keep] for v in cols_s]) if s.transform.takes_quaternion \
+                else cols_s[0][keep]
             try:
                 values = apply_transform(s.transform, raw)
             except SelectorError as e:
@@ -450,6 +486,108 @@ def read_csv_signals(path: Path, specs: Sequence[SignalSpec],
         signals.append(Signal(s.name, s_t, values * s.scale, source=f"{path}:{s.selector}"))
     return LogSignals(path=path, format=LogFormat.CSV, start_ns=int(t_ns[0]), end_ns=int(t_ns[-1]),
                       signals=tuple(signals), notes=notes)
+
+
+_NOT_A_PLAIN_NUMBER = re.compile(r"[^0-9eE+\-.\x01]")
+"""A character no plain decimal number has (``\\x01`` joins the cells of a column)."""
+
+
+def _plain_column(cells: list[str]) -> np.ndarray | None:
+    """A column of plain decimal numbers as pandas reads it -- int64 if every cell is a whole number that
+    fits, else float64 (correctly rounded, as pandas' parser) -- or None for anything else (an empty or
+    non-finite cell, text, spaces: pandas' path reads it, or names the cell)."""
+    joined = "\x01".join(cells)
+    if _NOT_A_PLAIN_NUMBER.search(joined):
+        return None
+    try:
+        if "." not in joined and "e" not in joined and "E" not in joined:
+            whole = [int(c) for c in cells]
+            if min(whole) < -(1 << 63) or max(whole) >= 1 << 63:  # pandas: uint64 or object
+                return None
+            return np.array(whole, dtype=np.int64)
+        values = np.fromiter(map(float, cells), dtype=np.float64, count=len(cells))
+    except ValueError:  # "1e", "+-1", "", ...
+        return None
+    return values if np.isfinite(values).all() else None
+
+
+def _read_plain(path: Path, specs: Sequence[SignalSpec], options: ReadOptions) -> LogSignals | None:
+    """:func:`read_csv_signals` without pandas, for the common CSV: UTF-8, unquoted, a decimal point, every
+    row as long as the header, no blank line, and every cell read a plain finite number. Anything else --
+    or anything that would be an error or a note -- is None, and pandas' path reads the file (and names
+    the error) instead. The values are pandas' to the last bit (int64 columns as int64, floats correctly
+    rounded; ``tests/test_csv_io.py`` compares the two paths)."""
+    try:
+        data = path.read_bytes()
+    except OSError:
+        return None
+    if b'"' in data or b"\x00" in data or data.startswith(b"\xef\xbb\xbf"):
+        return None
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError:
+        return None
+    if "\r" in text:
+        text = text.replace("\r\n", "\n")
+        if "\r" in text:
+            return None
+    dialect, raw, _ = _sniff(path)
+    sep = dialect.sep
+    lines = text.split("\n")[dialect.skip:]
+    if lines and lines[-1] == "":
+        lines.pop()
+    if len(lines) < 2 or dialect.decimal != "." or lines[0].split(sep) != raw:
+        return None
+    cols, body = raw, lines[1:]
+    names = [c.strip() for c in cols]
+    if len(cols) < 2 or not all(names) or len(set(names)) != len(cols):
+        return None
+    if options.time_column is not None:
+        tcol = options.time_column
+    else:
+        tcol = next((c for c in cols if c.strip().lower() in TIME_COLUMNS), "")
+    if tcol not in cols:
+        return None
+    try:
+        needs = {s: _columns_of(path, s, cols) for s in specs}
+    except SelectorError:
+        return None
+    k = len(cols) - 1
+    if any(ln.count(sep) != k for ln in body):
+        return None
+    if options.recover and _cut_last_row(path, len(cols), dialect) is not None:
+        return None
+    flat = sep.join(body).split(sep)
+    read: dict[str, np.ndarray] = {}
+    for c in [tcol, *(c for cs in needs.values() for c in cs)]:
+        if c not in read:
+            v = _plain_column(flat[cols.index(c)::len(cols)])
+            if v is None:
+                return None
+            read[c] = v
+    t_ns = _plain_times_ns(read[tcol], options.time_unit)
+    if t_ns is None or time_unit_hint(_median_rate(t_ns), options.time_unit, column=tcol,
+                                      values=read[tcol]) is not None:
+        return None
+    try:
+        return _log_signals(path, specs, needs, lambda c: read[c].astype(np.float64, copy=False), t_ns,
+                            options, [])
+    except McsReplayError:  # a transform's error: pandas' path names it
+        return None
+
+
+def _plain_times_ns(t: np.ndarray, unit: TimeUnit) -> np.ndarray | None:
+    """:func:`_times_ns` of a plain column; None where it would raise."""
+    limit = np.iinfo(np.int64).max // unit.ns
+    if t.dtype.kind == "i":
+        if ((t > limit) | (t < -limit)).any():
+            return None
+        out = t * np.int64(unit.ns)
+    else:
+        if not (np.abs(t) < limit).all():
+            return None
+        out = np.round(t * unit.ns).astype(np.int64)
+    return None if (out[1:] < out[:-1]).any() else out
 
 
 def _cut_last_row(path: Path, n_fields: int, dialect: _Dialect) -> str | None:
@@ -491,6 +629,8 @@ def csv_info(path: Path, options: ReadOptions = DEFAULT_READ) -> dict:
         implausible rate for the unit, ``time_unit_hint`` (and a warning) names the ``--time-unit``
         that fits. ``notes`` holds these sentences.
     """
+    import pandas as pd
+
     path = Path(path)
     cols, dialect = _header(path)
     frame = _read_frame(path, dialect)

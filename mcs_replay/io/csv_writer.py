@@ -9,12 +9,12 @@ the input stamped it: Unix time for most MCAPs and ULogs), and, last, ``t_s``
 
 from __future__ import annotations
 
+import csv
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 
 from ..exceptions import OutputError
 
@@ -104,14 +104,42 @@ def write_csv(out_path: Path, result: PipelineResult, *, comments: Sequence[str]
                 data[f"{s.name}/{run.label}/{key}"] = arr
     data["t_s"] = ns_to_seconds_text(t_ns - np.int64(result.grid.origin_ns))
     data["log_time_ns"] = t_ns
-    _write_frame(out_path, pd.DataFrame(data), comments)
+    _write_table(out_path, data, comments)
 
 
-def _write_frame(out_path: Path, frame: pd.DataFrame, comments: Sequence[str]) -> None:
-    """``frame`` as CSV, after the comment lines."""
+def _cells(values: object) -> list[str]:
+    """A column's cells as ``pandas.DataFrame.to_csv`` writes them: floats by numpy's shortest round-trip
+    text, NaN empty (``tests/test_csv_io.py`` holds the bytes equal to pandas')."""
+    if isinstance(values, list):
+        return values
+    arr = np.asarray(values)
+    text = arr.astype(str)
+    if arr.dtype.kind == "f":
+        text[np.isnan(arr)] = ""
+    return text.tolist()
+
+
+def _write_table(out_path: Path, data: dict[str, object], comments: Sequence[str]) -> None:
+    """The columns ``data`` as CSV (a header, then one row per tick; quoted where needed, ``\\n`` line
+    ends), after the comment lines."""
+    _check_comments(out_path, comments)
+    columns = [_cells(v) for v in data.values()]
+    with Path(out_path).open("w", newline="", encoding="utf-8") as f:
+        f.write("".join(line + "\n" for line in comments))
+        writer = csv.writer(f, lineterminator="\n")
+        writer.writerow(list(data))
+        writer.writerows(zip(*columns, strict=True))
+
+
+def _check_comments(out_path: Path, comments: Sequence[str]) -> None:
     for line in comments:
         if not line.startswith("#") or "\n" in line:
             raise OutputError(f"not a comment line: {line!r}", source=str(out_path))
+
+
+def _write_frame(out_path: Path, frame: Any, comments: Sequence[str]) -> None:
+    """A pandas DataFrame as CSV, after the comment lines (the tables of :mod:`~.table_writer`)."""
+    _check_comments(out_path, comments)
     if not comments:
         frame.to_csv(out_path, index=False, na_rep="")
         return
