@@ -7,7 +7,7 @@ objects, writers take the :class:`PipelineResult`.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -117,7 +117,8 @@ def run_pipeline(pairs: Sequence[SignalPair], specs: Sequence[FilterSpec], *,
     return run_filters(held, specs)
 
 
-def run_filters(held: HeldSignals, specs: Sequence[FilterSpec]) -> PipelineResult:
+def run_filters(held: HeldSignals, specs: Sequence[FilterSpec], *,
+                done: Callable[[int, int], None] | None = None) -> PipelineResult:
     """Run every generator on setpoints already held at the ticks (:func:`~mcs_replay.ticks.hold_pairs`).
 
     Each generator starts at the measured state held at the first tick, or at the setpoint where
@@ -129,6 +130,9 @@ def run_filters(held: HeldSignals, specs: Sequence[FilterSpec]) -> PipelineResul
         The grid and the held setpoints and measured states.
     specs : sequence of FilterSpec
         The generators; labels are assigned here if not yet.
+    done : callable, optional
+        Told ``(runs done, runs in all)`` after each generator's run over a setpoint (for a progress
+        display).
 
     Returns
     -------
@@ -158,9 +162,12 @@ def run_filters(held: HeldSignals, specs: Sequence[FilterSpec]) -> PipelineResul
         initial = InitialState(float(x[0]), "setpoint")
         if measured is not None and math.isfinite(measured[0]):
             initial = InitialState(float(measured[0]), "measured")
-        runs = tuple(FilterRun(s, eff, _run_filter(s, x, grid, initial.value, pair.name))
-                     for s, eff in zip(specs, resolved, strict=True))
-        results.append(SignalResult(pair, x, measured, initial, runs))
+        runs = []
+        for s, eff in zip(specs, resolved, strict=True):
+            runs.append(FilterRun(s, eff, _run_filter(s, x, grid, initial.value, pair.name)))
+            if done is not None:
+                done(len(results) * len(specs) + len(runs), len(held.pairs) * len(specs))
+        results.append(SignalResult(pair, x, measured, initial, tuple(runs)))
     return PipelineResult(grid, held.rate, tuple(results))
 
 

@@ -99,10 +99,11 @@ def _same_log(a, b) -> None:
     for x, y in zip(a.signals, b.signals, strict=True):
         assert (x.name, x.source) == (y.name, y.source)
         assert x.t_ns.dtype == y.t_ns.dtype == np.int64 and np.array_equal(x.t_ns, y.t_ns)
-        assert x.values.dtype == y.values.dtype and np.array_equal(x.values.view(np.int64), y.values.view(np.int64))
+        assert x.values.dtype == y.values.dtype
+        assert np.array_equal(x.values.view(np.int64), y.values.view(np.int64))
 
 
-def _both_paths(path, spec_texts, options=ReadOptions()):
+def _both_paths(path, spec_texts, options):
     from mcs_replay.io import csv_reader
 
     s = specs(*spec_texts)
@@ -174,7 +175,8 @@ def test_csv_writer_bytes_equal_pandas_to_csv(tmp_path):
 
     rng = np.random.default_rng(0)
     v = np.concatenate([rng.normal(size=3000) * 10.0 ** rng.integers(-30, 30, size=3000),
-                        [1e16, 1e15, 1e-5, 1e-4, 5e-324, 1.7976931348623157e308, -0.0, np.nan, np.inf, -np.inf]])
+                        [1e16, 1e15, 1e-5, 1e-4, 5e-324, 1.7976931348623157e308, -0.0, np.nan, np.inf,
+                         -np.inf]])
     data = {"t": [str(i) for i in range(v.size)], "a,b": v, 'c"d': rng.integers(-9, 9, size=v.size),
             "Roll [rad]/mcs/q": v[::-1].copy()}
     for comments in ([], ["# mcs_replay.recovery a=1"]):

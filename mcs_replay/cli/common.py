@@ -152,25 +152,56 @@ def undefined_cell(row: dict, name: str, value: object) -> str:
 
 
 class Stages:
-    """Progress on stderr: a spinner on a terminal, plain lines otherwise, nothing with --quiet."""
+    """Progress on stderr: on a terminal a bar with the stage, its percent done and the time left (a stage
+    whose progress is known: :meth:`measure`) or a pulsing bar (one whose is not); plain lines otherwise;
+    nothing with --quiet.
 
-    def __init__(self, quiet: bool) -> None:
+    Parameters
+    ----------
+    quiet : bool
+        Show nothing.
+    console : rich.console.Console, optional
+        Where to draw (tests: ``Console(force_terminal=True, file=StringIO())``); default stderr's, when
+        stderr is a terminal.
+    """
+
+    POLL_S = 0.2
+    """How often a measured stage's fraction is asked, s."""
+
+    def __init__(self, quiet: bool, console: Any = None) -> None:
+        import threading
+
         self.quiet = quiet
-        self._live: Any = None  # a rich Status or Progress while one is shown
-        if not quiet and sys.stderr.isatty():
-            self._live = self._make_live()
+        self._live: Any = None  # a rich Progress while one is shown
+        self._task: Any = None
+        self._fraction: Callable[[], float | None] | None = None
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._poller: Any = None
+        if not quiet and (console is not None or sys.stderr.isatty()):
+            self._live = self._make_live(console)
             self._live.start()
 
-    def _make_live(self) -> Any:
+    def _make_live(self, console: Any = None) -> Any:
         from rich.console import Console
-        from rich.text import Text
+        from rich.progress import (
+            BarColumn,
+            Progress,
+            TaskProgressColumn,
+            TextColumn,
+            TimeElapsedColumn,
+            TimeRemainingColumn,
+        )
 
-        return Console(stderr=True, markup=False, highlight=False).status(Text("starting"))
+        live = Progress(TextColumn("{task.description}", markup=False), BarColumn(), TaskProgressColumn(),
+                        TextColumn("left"), TimeRemainingColumn(), TimeElapsedColumn(),
+                        console=console or Console(stderr=True, markup=False, highlight=False),
+                        transient=True)
+        self._task = live.add_task("starting", total=None)
+        return live
 
-    def _show(self, msg: str) -> None:
-        from rich.text import Text
-
-        self._live.update(Text(msg))  # a str would be read as markup: "reading Roll [rad].csv"
+    def _show(self, msg: str, measured: bool = False) -> None:
+        self._live.reset(self._task, description=msg, total=1.0 if measured else None, completed=0)
 
     def stage(self, msg: str) -> None:
         """Show that a stage starts.
@@ -182,10 +213,54 @@ class Stages:
         """
         if self.quiet:
             return
+        with self._lock:
+            self._fraction = None
         if self._live is not None:
             self._show(msg)
         else:
             err(f"mcs-replay: {msg}")
+
+    def measure(self, msg: str, fraction: Callable[[], float | None]) -> None:
+        """Show that a stage starts whose progress ``fraction()`` tells (0 to 1; None: not known yet), asked
+        a few times a second from a thread of its own; the bar shows the percent done and the time left.
+
+        Parameters
+        ----------
+        msg : str
+            The stage ("reading X").
+        fraction : callable
+            How far the stage is.
+        """
+        if self.quiet:
+            return
+        if self._live is None:
+            err(f"mcs-replay: {msg}")
+            return
+        with self._lock:
+            self._fraction = fraction
+            self._show(msg, measured=True)
+        if self._poller is None:
+            import threading
+
+            self._poller = threading.Thread(target=self._poll_loop, name="mcs-replay-progress", daemon=True)
+            self._poller.start()
+
+    def poll(self) -> None:
+        """Ask the measured stage how far it is and move the bar (the thread does it by itself)."""
+        with self._lock:
+            fraction = self._fraction
+            if fraction is None or self._live is None:
+                return
+            try:
+                f = fraction()
+            except Exception:  # a progress display must never stop the work
+                f = None
+            if f is not None and self._fraction is fraction:
+                self._live.update(self._task, completed=f)
+
+    def _poll_loop(self) -> None:
+        while not self._stop.wait(self.POLL_S):
+            self.poll()
 
     def info(self, msg: str) -> None:
         """Tell the user a fact, on its own line.
@@ -203,7 +278,11 @@ class Stages:
             err(f"mcs-replay: {msg}")
 
     def close(self) -> None:
-        """Stop the spinner (or bar)."""
+        """Stop the bar."""
+        self._stop.set()
+        if self._poller is not None:
+            self._poller.join()
+            self._poller = None
         if self._live is not None:
             self._live.stop()
             self._live = None
@@ -219,18 +298,31 @@ class ProgressBar(Stages):
         self._done = 0
         super().__init__(quiet)
 
-    def _make_live(self) -> Any:
+    def _make_live(self, console: Any = None) -> Any:
         from rich.console import Console
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
         live = Progress(TextColumn("{task.description}", markup=False), BarColumn(), MofNCompleteColumn(),
                         TextColumn(self.unit, markup=False), TimeElapsedColumn(),
-                        console=Console(stderr=True, markup=False, highlight=False), transient=True)
+                        console=console or Console(stderr=True, markup=False, highlight=False),
+                        transient=True)
         self._task = live.add_task("starting", total=None)
         return live
 
-    def _show(self, msg: str) -> None:
+    def _show(self, msg: str, measured: bool = False) -> None:
         self._live.update(self._task, description=msg)
+
+    def measure(self, msg: str, fraction: Callable[[], float | None]) -> None:
+        """As :meth:`stage`: the bar counts items.
+
+        Parameters
+        ----------
+        msg : str
+            The stage.
+        fraction : callable
+            Not asked.
+        """
+        self.stage(msg)
 
     def start(self, total: int) -> None:
         """Set the bar's length.

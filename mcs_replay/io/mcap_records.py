@@ -413,6 +413,9 @@ def iter_mcap(path: Path, *, source: str | None = None, recover: Recovery | None
     except OSError as e:
         raise InputError(f"cannot read: {e.strerror}", source=src) from None
     with f:
+        from .watch import watch_file
+
+        watch_file(f, size)  # how far the reading is, for the progress display (io/watch.py)
         rec = recover
         if rec is not None:
             rec.size = size

@@ -17,7 +17,7 @@ from ..pipeline import PipelineResult, run_filters
 from ..signals import SignalSpec
 from ..spec import FilterSpec
 from .preflight import DEFAULT_LIMITS, JobLimits
-from .progress import NullProgress, Progress
+from .progress import NullProgress, Progress, UnitCounter, measured_stage
 from .sampling import Sampling, sample_log
 
 __all__ = ["FilterJob", "FilterReport", "run_filter_job"]
@@ -110,6 +110,7 @@ def run_filter_job(job: FilterJob, *, command_line: Sequence[str] = (),
     from .._hooks import at_stage
     from ..io.probe import probe_log, probe_signals
     from ..io.readers import read_signals
+    from ..io.watch import watch_reading
 
     progress = progress or NullProgress()
     say = progress.stage
@@ -118,17 +119,19 @@ def run_filter_job(job: FilterJob, *, command_line: Sequence[str] = (),
     if probe is not None:
         _check_size(job, probe, progress)
     at_stage("read")
-    say(f"reading {job.log}")
-    signals = read_signals(job.log, [*job.setpoints, *job.measured], job.read)
+    with watch_reading() as watch:  # how far the reading is: the percent done and the time left on a terminal
+        measured_stage(progress, f"reading {job.log}", watch.fraction)
+        signals = read_signals(job.log, [*job.setpoints, *job.measured], job.read)
     if probe is None:  # ULog, bags, an MCAP without summary: estimated from what was read, before the work
         _check_size(job, probe_signals(signals, len(job.setpoints)), progress)
     sampled = sample_log(job.log, job.setpoints, job.measured, read=job.read, window=job.window, min_ticks=1,
                          signals=signals)
     log = sampled.log
     at_stage("work")
-    say("filtering")
+    counter = UnitCounter()
+    measured_stage(progress, "filtering", counter.fraction)
     try:
-        result = run_filters(sampled, job.filters)
+        result = run_filters(sampled, job.filters, done=counter)
     except InputError as e:
         raise e.at(source=str(job.log)) from None
     for note in log.notes:
@@ -139,8 +142,8 @@ def run_filter_job(job: FilterJob, *, command_line: Sequence[str] = (),
     written: list[Path] = []
     with output_set() as outputs:  # every output complete, then renamed together (or none)
         if job.out is not None:
-            say(f"writing {job.out}")
-            with outputs.file(job.out) as tmp:
+            with outputs.file(job.out) as tmp, watch_reading() as watch:  # an MCAP input is read again
+                measured_stage(progress, f"writing {job.out}", watch.fraction)
                 _write_out(job, log, result, command_line, tmp)
                 at_stage("write")
             written.append(job.out)

@@ -22,7 +22,7 @@ from ..signals import SignalSpec
 from ..sim import CompareMode, Noise, Run, SimBatch
 from ..ticks import window_columns
 from .preflight import DEFAULT_LIMITS, JobLimits
-from .progress import NullProgress, Progress
+from .progress import NullProgress, Progress, measured_stage
 from .sampling import Sampling, sample_log
 
 __all__ = ["ReplayJob", "ReplayReport", "batch_in_frame", "model_fields", "run_replay_job", "window_columns"]
@@ -136,8 +136,11 @@ def run_replay_job(job: ReplayJob, *, command_line: Sequence[str] = (),
     if probe is not None:
         _check_size(job, probe, rate_hz, len(axes), len(runs))
     at_stage("read")
-    progress.stage(f"reading {job.log}")
-    signals = read_signals(job.log, [*job.setpoints, *job.measured], job.read)
+    from ..io.watch import watch_reading
+
+    with watch_reading() as watch:  # how far the reading is: the percent done and the time left on a terminal
+        measured_stage(progress, f"reading {job.log}", watch.fraction)
+        signals = read_signals(job.log, [*job.setpoints, *job.measured], job.read)
     if probe is None:  # ULog, bags, an MCAP without summary: estimated from what was read, before the work
         _check_size(job, probe_signals(signals, len(job.setpoints)), rate_hz, len(axes), len(runs))
     sampled = sample_log(job.log, job.setpoints, job.measured, read=job.read, window=job.window, plant=plant,
@@ -188,8 +191,9 @@ def run_replay_job(job: ReplayJob, *, command_line: Sequence[str] = (),
             if rrd_file is not None:
                 written.append(rrd_file)
         if job.out is not None:
-            progress.stage(f"writing {job.out}")
-            _write_mcap(job, sampled, plant, runs, batch, rows, command_line, model, frame_reason)
+            with watch_reading() as watch:  # an MCAP input is read again, its records passed through
+                measured_stage(progress, f"writing {job.out}", watch.fraction)
+                _write_mcap(job, sampled, plant, runs, batch, rows, command_line, model, frame_reason)
             at_stage("write")
             written.append(job.out)
         if job.plot is not None:
