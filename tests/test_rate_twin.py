@@ -292,3 +292,63 @@ def test_fit_checks_its_outputs_before_reading(tmp_path: Path, capsys: pytest.Ca
                                   str(tmp_path / "t.toml"), "--rrd", str(tmp_path / "nodir" / "x.rrd"))
     assert_one_line_error(code, err, "nodir")
     assert not (tmp_path / "t.toml").exists()
+
+
+ROBOLOGS = ROOT / "tests" / "data" / "px4_robologs_twin"  # a real quad's two hops (see its ORIGIN.md)
+
+
+def test_covered_segments_cut_where_a_stream_is_missing() -> None:
+    from mcs_replay.jobs.twin import covered_segments
+    from mcs_replay.signals import Signal
+
+    s = 1_000_000_000
+    late = Signal("sp", np.arange(3 * s, 10 * s, s // 50, dtype=np.int64), np.zeros(350))
+    t = np.arange(0, 10 * s, s // 100, dtype=np.int64)
+    holed = t[(t < 6 * s) | (t >= 6 * s + s // 2)]  # a 0.5 s dropout at 6 s
+    rate = Signal("rate", holed, np.zeros(len(holed)))
+    segs, notes = covered_segments([(1 * s, 9 * s)], {"sp": late, "rate": rate}, 0)
+    assert segs == [(3 * s, 6 * s - s // 100), (6 * s + s // 2, 9 * s)]
+    assert "sp has samples only at 3.00–9.98 s" in notes[0]
+    assert "rate has samples only at 0.00–5.99 s, 6.50–9.99 s" in notes[1]
+    segs, notes = covered_segments([(1 * s, 9 * s)], {"sp": late, "rate": rate}, 0, min_s=3.0)
+    assert segs == [] and "shorter than 3 s: 3.00–5.99 s, 6.50–9.00 s" in notes[-1]
+
+
+def test_a_stream_that_starts_late_is_not_held_back_over_the_flight(tmp_path: Path) -> None:
+    """The synthetic flight with its setpoint topic logged from 20 s only: the fit must start there, not
+    hold the first logged setpoint back over 2-20 s."""
+    folder = write_twin_folder(tmp_path / "late", duration_s=40.0)
+    f = folder / "flight_vehicle_rates_setpoint_0.csv"
+    lines = f.read_text().splitlines()
+    f.write_text("\n".join([lines[0], *(ln for ln in lines[1:] if int(ln.split(",")[0]) >= 21_000_000)])
+                 + "\n")
+    r = runner.invoke(app, ["fit", str(folder), "--plant", "quadrotor-rate", "--json",
+                            str(tmp_path / "j.json"), "-q"])
+    assert r.exit_code == 0, r.output
+    report = json.loads((tmp_path / "j.json").read_text())
+    ((a, b),) = report["segments_s"]
+    assert a == pytest.approx(20.0, abs=0.01) and b == pytest.approx(38.0, abs=0.01)
+    assert any("vehicle_rates_setpoint.roll has samples only at" in n for n in report["notes"])
+
+
+def test_real_hops_without_logged_setpoints_are_refused_saying_why(capsys: pytest.CaptureFixture) -> None:
+    code, _, err = cli_in_process(capsys, "fit", str(ROBOLOGS), "--plant", "quadrotor-rate", "-q")
+    assert_one_line_error(code, err, str(ROBOLOGS), "1.94–3.64 s, 5.19–6.17 s",
+                          "vehicle_rates_setpoint.roll has samples only at 3.97–9.17 s",
+                          "shorter than 1 s: 5.19–6.17 s", "--start/--end")
+
+
+def test_real_hop_chosen_by_hand_is_fitted_on_the_rate_alone(tmp_path: Path) -> None:
+    out = tmp_path / "hop.json"
+    r = runner.invoke(app, ["fit", str(ROBOLOGS), "--plant", "quadrotor-rate", "--start", "4.7",
+                            "--end", "6.7", "--json", str(out)])
+    assert r.exit_code == 0, r.output
+    report = json.loads(out.read_text())
+    assert report["segments_s"] == [[4.7, 6.7]] and report["rate_hz"] == 800.0  # IMU_GYRO_RATEMAX
+    for i, a in enumerate(report["axes"]):
+        assert "command" not in a["streams"]
+        assert a["streams"]["measured"] == f"vehicle_angular_velocity.xyz[{i}]"
+        assert math.isfinite(a["r2_holdout"]) and math.isfinite(a["baseline_r2_holdout"])
+        # every axis is judged, and a poor one is said to be poor
+        assert (a["r2_holdout"] >= 0.5) or any("below 0.5" in p for p in a["problems"])
+    assert "fitted on the rate alone" in r.output

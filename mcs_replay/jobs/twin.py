@@ -28,35 +28,23 @@ import numpy as np
 from ..exceptions import InputError, McsReplayWarning, SpecError
 from ..identify import AxisData, AxisFit, identify_axis, simulate_axis
 from ..plants.rate_twin import AXES, PLANT_TERMS, RateTwinParams
-from ..signals import Signal, SignalSpec, parse_signal_spec
+from ..signals import SignalSpec
+from .flight import (
+    DEFAULT_SOURCES,
+    MIN_SEGMENT_S,
+    LogStreams,
+    choose_source,
+    covered_segments,
+    flown_segments,
+    motors_off,
+)
 from .progress import NullProgress, Progress
 from .sampling import Sampling
 
-__all__ = ["DEFAULT_SOURCES", "MIN_SEGMENT_S", "TwinFit", "TwinFitJob", "flown_segments", "run_twin_fit_job",
-           "twin_json", "twin_toml"]
+__all__ = ["DEFAULT_SOURCES", "MIN_SEGMENT_S", "TwinFit", "TwinFitJob", "run_twin_fit_job", "twin_json",
+           "twin_toml"]
 
-DEFAULT_SOURCES: dict[str, dict[str, tuple[str, ...]]] = {
-    "setpoint": {"roll": ("vehicle_rates_setpoint.roll",), "pitch": ("vehicle_rates_setpoint.pitch",),
-                 "yaw": ("vehicle_rates_setpoint.yaw",)},
-    "measured": {a: (f"vehicle_angular_velocity.xyz[{i}]", f"vehicle_attitude.{a}speed",
-                     f"sensor_gyro.{'xyz'[i]}", f"sensor_combined.gyro_rad[{i}]")
-                 for i, a in enumerate(AXES)},
-    "command": {a: (f"actuator_controls_0.control[{i}]", f"vehicle_torque_setpoint.xyz[{i}]")
-                for i, a in enumerate(AXES)},
-}
-"""Per stream and axis, the PX4 selectors tried in order (old PX4: ``vehicle_attitude.rollspeed`` and
-``actuator_controls_0``; newer: ``vehicle_angular_velocity.xyz`` and ``vehicle_torque_setpoint.xyz``, the
-rate controller's output since v1.13). Logs that record only ``actuator_motors`` (after the mixer) are
-fitted on the rate alone: the mixer is not inverted."""
 
-MIN_SEGMENT_S = 1.0
-"""s: flown segments shorter than this are left out (a hop's take-off and touch-down transients)."""
-_LANDED = "vehicle_land_detected.landed"
-_ARMED = "vehicle_status.arming_state"
-_THRUST = ("vehicle_rates_setpoint.thrust_body[2]", "vehicle_rates_setpoint.thrust",
-           "actuator_controls_0.control[3]")
-_ARMED_STATE = 2.0  # ARMING_STATE_ARMED in vehicle_status
-_FLYING_THRUST = 0.1  # |thrust| above which an armed vehicle without a land detector counts as flying
 
 
 @dataclass(frozen=True)
@@ -124,134 +112,6 @@ class TwinFit:
         return [*self.log_problems, *(p for a in self.axes for p in a.problems)]
 
 
-def _segments(t_ns: np.ndarray, flying: np.ndarray, start_ns: int, end_ns: int) -> list[tuple[int, int]]:
-    """Runs of ``flying`` (a step signal at ``t_ns``) as ``(t0, t1)`` ns, clipped to ``[start, end]``."""
-    out: list[tuple[int, int]] = []
-    t0 = None
-    for t, f in zip(t_ns, flying, strict=True):
-        if f and t0 is None:
-            t0 = int(t)
-        elif not f and t0 is not None:
-            out.append((t0, int(t)))
-            t0 = None
-    if t0 is not None:
-        out.append((t0, end_ns))
-    return [(max(a, start_ns), min(b, end_ns)) for a, b in out if min(b, end_ns) > max(a, start_ns)]
-
-
-class _Streams:
-    """A log's streams read one selector at a time, each read once (a ULog is parsed anew by every read)."""
-
-    def __init__(self, log: Path, read: Any, available: Mapping[str, Sequence[str]]) -> None:
-        self.log, self.read, self.available = log, read, available
-        self._read: dict[str, Signal] = {}
-
-    def has(self, sel: str) -> bool:
-        """Whether the log lists ``sel`` among its numeric selectors."""
-        return any(sel in fields for fields in self.available.values())
-
-    def signal(self, sel: str) -> Signal:
-        """The stream ``sel`` (read on first use)."""
-        if sel not in self._read:
-            from ..io.readers import read_signals
-
-            self._read[sel] = read_signals(self.log, [parse_signal_spec(sel)], self.read).signals[0]
-        return self._read[sel]
-
-
-def flown_segments(streams: _Streams, start_ns: int, end_ns: int) -> tuple[list[tuple[int, int]], str]:
-    """The segments the vehicle was flying, ns on the log's clock.
-
-    In order of preference: ``vehicle_land_detected.landed`` = 0; else armed
-    (``vehicle_status.arming_state`` = 2) with a thrust setpoint above 0.1; else
-    a thrust above 0.1 alone. Segments shorter than :data:`MIN_SEGMENT_S` are dropped.
-
-    Parameters
-    ----------
-    streams : _Streams
-        The log's streams (and the selectors it has).
-    start_ns, end_ns : int
-        The window.
-
-    Returns
-    -------
-    tuple
-        ``(segments, reason)``.
-
-    Raises
-    ------
-    InputError
-        If none of those signals is in the log, or they show no flight; the message says what the log shows
-        and that ``--start/--end`` choose a part by hand.
-    """
-    log, have, signal = streams.log, streams.has, streams.signal
-    hint = "; give --start/--end to fit a part of the log you know was flown"
-    min_ns = int(MIN_SEGMENT_S * 1e9)
-    try:
-        landed: Signal | None = signal(_LANDED)
-    except InputError:
-        landed = None
-    if landed is not None and len(landed):
-        segs = [s for s in _segments(landed.t_ns, landed.values < 0.5, start_ns, end_ns)
-                if s[1] - s[0] >= min_ns]
-        if not segs:
-            raise InputError(f"the land detector ({_LANDED}) never shows the vehicle in the air for "
-                             f"{MIN_SEGMENT_S:g} s{hint}", source=str(log))
-        return segs, f"{_LANDED} = 0"
-    thrust_sel = next((s for s in _THRUST if have(s)), None)
-    thrust = signal(thrust_sel) if thrust_sel else None
-    armed = signal(_ARMED) if have(_ARMED) else None
-    if thrust is None:
-        raise InputError(f"no land detector ({_LANDED}) and no thrust setpoint ({', '.join(_THRUST)}) "
-                         f"to find the flight by{hint}", source=str(log))
-    flying = np.abs(thrust.values) > _FLYING_THRUST
-    reason = f"|{thrust_sel}| > {_FLYING_THRUST:g}"
-    if armed is not None and len(armed):
-        i = np.clip(np.searchsorted(armed.t_ns, thrust.t_ns, side="right") - 1, 0, len(armed) - 1)
-        flying &= armed.values[i] == _ARMED_STATE
-        reason += f" while {_ARMED} = armed"
-        if not np.any(armed.values == _ARMED_STATE):
-            raise InputError(f"the vehicle is never armed ({_ARMED} is "
-                             f"{', '.join(f'{v:g}' for v in np.unique(armed.values))} "
-                             f"throughout, and |{thrust_sel}| peaks at "
-                             f"{float(np.max(np.abs(thrust.values))):.3g}): "
-                             f"the log holds no flight{hint}", source=str(log))
-    segs = [s for s in _segments(thrust.t_ns, flying, start_ns, end_ns) if s[1] - s[0] >= min_ns]
-    if not segs:
-        raise InputError(f"no flight found ({reason} for {MIN_SEGMENT_S:g} s){hint}", source=str(log))
-    return segs, reason
-
-
-def _motors_off(streams: _Streams, segs: Sequence[tuple[int, int]]) -> str:
-    """A problem if the thrust stayed near zero over every segment fitted (the motors did not run), else
-    ``""``."""
-    sel = next((s for s in _THRUST if streams.has(s)), None)
-    if sel is None:
-        return ""
-    thrust = streams.signal(sel)
-    inside = np.zeros(len(thrust), dtype=bool)
-    for a, b in segs:
-        inside |= (thrust.t_ns >= a) & (thrust.t_ns <= b)
-    if not inside.any() or float(np.max(np.abs(thrust.values[inside]))) >= _FLYING_THRUST / 2:
-        return ""
-    return (f"|{sel}| stays below {_FLYING_THRUST / 2:g} over the part fitted: the motors were not running, "
-            "so the command did nothing to the rate and no twin can come from it")
-
-
-def _choose(kind: str, axis: str, given: Mapping[str, SignalSpec], streams: _Streams,
-            required: bool) -> SignalSpec | None:
-    if axis in given:
-        return given[axis]
-    for sel in DEFAULT_SOURCES[kind][axis]:
-        if streams.has(sel):
-            return parse_signal_spec(sel)
-    if required:
-        flag = {"setpoint": "-s", "measured": "-m", "command": "-u"}[kind]
-        raise InputError(f"no {axis} {kind} ({' or '.join(DEFAULT_SOURCES[kind][axis])}) in the log; "
-                         f"give {flag} {axis}=SELECTOR", source=str(streams.log))
-    return None
-
-
 def _control_rate(window_rate: float | None, params: Mapping[str, float], legacy: bool) -> tuple[float, str]:
     if window_rate is not None:
         return float(window_rate), "--rate"
@@ -314,12 +174,12 @@ def run_twin_fit_job(job: TwinFitJob, *, progress: Progress | None = None) -> Tw
     legacy = gain_fields.get("controller") == "px4-legacy"
     rate, rate_reason = _control_rate(job.window.rate_hz, px4, legacy)
     base = replace(base, **gain_fields, control_rate=rate)
-    log_streams = _Streams(job.log, job.read, numeric_fields(log_info(job.log, job.read)))
+    log_streams = LogStreams(job.log, job.read, numeric_fields(log_info(job.log, job.read)))
     streams: dict[str, dict[str, SignalSpec]] = {}
     for a in job.axes:
-        s = _choose("setpoint", a, job.setpoints, log_streams, True)
-        m = _choose("measured", a, job.measured, log_streams, True)
-        c = _choose("command", a, job.commands, log_streams, False)
+        s = choose_source("setpoint", a, job.setpoints, log_streams, True)
+        m = choose_source("measured", a, job.measured, log_streams, True)
+        c = choose_source("command", a, job.commands, log_streams, False)
         streams[a] = {"setpoint": s, "measured": m, **({"command": c} if c is not None else {})}
     specs = [spec for a in job.axes for spec in streams[a].values()]
     log = read_signals(job.log, specs, job.read)
@@ -331,6 +191,15 @@ def run_twin_fit_job(job: TwinFitJob, *, progress: Progress | None = None) -> Tw
         seg_reason = "--start/--end"
     else:
         segs, seg_reason = flown_segments(log_streams, start_ns, end_ns)
+    flown_s = ", ".join(f"{(a - log.start_ns) / 1e9:.2f}–{(b - log.start_ns) / 1e9:.2f} s" for a, b in segs)
+    segs, cut_notes = covered_segments(
+        segs, {spec.text or spec.selector: v for spec, v in zip(specs, log.signals, strict=True)},
+        log.start_ns, min_s=0.0 if seg_reason == "--start/--end" else MIN_SEGMENT_S)
+    if not segs:
+        raise InputError(f"no part of the flight ({flown_s}, {seg_reason}) long enough to fit where every "
+                         f"stream has samples ({'; '.join(cut_notes)}); give --start/--end to choose a part "
+                         "by hand", source=str(job.log))
+    notes.extend(cut_notes)
     h0 = 1.0 / rate
     step_ns = round(h0 * 1e9)
     # the last tick at or after b
@@ -351,7 +220,7 @@ def run_twin_fit_job(job: TwinFitJob, *, progress: Progress | None = None) -> Tw
         acc += b - a
     to_s = lambda t: (np.asarray(t, dtype=np.int64) - log.start_ns) / 1e9  # noqa: E731
     t_s = to_s(t_ns)
-    motors_off = _motors_off(log_streams, segs)
+    off = motors_off(log_streams, segs)
     progress.info(f"flown: {', '.join(f'{to_s(a):.1f}–{to_s(b):.1f} s' for a, b in segs)} ({seg_reason}); "
                   f"held out from {to_s(split_ns):.1f} s; controller at {rate:g} Hz ({rate_reason})")
     data: dict[str, AxisData] = {}
@@ -394,7 +263,7 @@ def run_twin_fit_job(job: TwinFitJob, *, progress: Progress | None = None) -> Tw
                      segments_s=tuple((float(to_s(a)), float(to_s(b))) for a, b in segs),
                      segment_reason=seg_reason, split_s=float(to_s(split_ns)), rate_hz=rate,
                      rate_reason=rate_reason, notes=notes, data=data, start_ns=log.start_ns,
-                     log_problems=[motors_off] if motors_off else [])
+                     log_problems=[off] if off else [])
     for note in notes:
         warnings.warn(McsReplayWarning(f"{job.log}: {note}"), stacklevel=2)
     for problem in result.problems:
