@@ -14,6 +14,7 @@ import numpy as np
 
 from .exceptions import InputError, McsReplayError
 from .filters import FilterOutput
+from .filters._jit import plain_fits
 from .signals import SignalPair
 from .spec import FilterSpec, assign_labels
 from .ticks import HeldSignals, RateChoice, TickGrid, Window, hold_pairs
@@ -156,6 +157,7 @@ def run_filters(held: HeldSignals, specs: Sequence[FilterSpec], *,
             resolved.append(s.filter.describe(grid.h0, s.params))
         except McsReplayError as e:
             raise e.at(where=f"filter {s.text or s.name!r}") from None
+    plain_fits(len(grid) * len(specs) * len(held.pairs))  # past the plain budget: every kernel compiled
     results = []
     for name, pair in held.pairs.items():
         x, measured = held.setpoints[name], held.measured.get(name)

@@ -302,3 +302,24 @@ def test_small_jobs_run_plain_then_numba_takes_over():
             "c = mcs(x, 0.01); print(bool((a.q == c.q).all() and (a.qdd == c.qdd).all()))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.split() == ["False", "True", "True"]
+
+
+@pytest.mark.parametrize(("ticks", "numba_loaded"), [(400, False), (600, True)])
+def test_a_job_past_the_plain_budget_compiles_every_kernel(ticks, numba_loaded):
+    # budget 1000 units: 2 generators x 400 ticks run plain; x 600 ticks compile both (none runs plain first)
+    import os
+    import subprocess
+    import sys
+
+    code = ("import sys, numpy as np\n"
+            "from mcs_replay.filters import _jit\n"
+            "from mcs_replay.pipeline import run_pipeline\n"
+            "from mcs_replay.signals import Signal, SignalPair\n"
+            "from mcs_replay.spec import parse_filter_specs\n"
+            f"t = np.arange({ticks}, dtype=np.int64) * 10_000_000\n"
+            "run_pipeline([SignalPair(Signal('a', t, np.sin(t / 1e9)))], parse_filter_specs(['mcs', 'fd']))\n"
+            "print('numba' in sys.modules, _jit._PLAIN_USED[0])")
+    env = {**os.environ, "MCS_REPLAY_PLAIN_BUDGET": "1000"}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env)
+    loaded, used = out.stdout.split()
+    assert loaded == str(numba_loaded) and int(used) == (1000 if numba_loaded else 2 * ticks)

@@ -23,7 +23,7 @@ import threading
 from collections.abc import Callable
 from typing import Any
 
-__all__ = ["PLAIN_BUDGET", "jit_kernel", "plain_work_left"]
+__all__ = ["PLAIN_BUDGET", "jit_kernel", "plain_fits", "plain_work_left"]
 
 PLAIN_BUDGET = int(os.environ.get("MCS_REPLAY_PLAIN_BUDGET", "200000"))
 """Work units (samples, or samples × sub-steps) a process runs through plain kernels before it loads
@@ -46,6 +46,28 @@ def plain_work_left() -> int:
     if "numba" in sys.modules:
         return 0
     return max(0, PLAIN_BUDGET - _PLAIN_USED[0])
+
+
+def plain_fits(work: int) -> bool:
+    """Whether a job of ``work`` units can run plain; if it cannot, the budget is spent now, so that every
+    kernel of the job is compiled (a job past the budget pays numba once, not plain work first and numba
+    after).
+
+    Parameters
+    ----------
+    work : int
+        The job's work units, all its kernel calls together.
+
+    Returns
+    -------
+    bool
+        True if it fits in :func:`plain_work_left`.
+    """
+    with _LOCK:
+        if "numba" not in sys.modules and _PLAIN_USED[0] + work <= PLAIN_BUDGET:
+            return True
+        _PLAIN_USED[0] = max(_PLAIN_USED[0], PLAIN_BUDGET)
+        return False
 
 
 def _take_plain(work: int) -> bool:

@@ -15,7 +15,8 @@ noisy); asserts nothing about time.
 3. The first run after install: ``pip install --no-deps --target`` of this checkout into an empty folder
    (the dependencies are this Python's), then ``filter`` on ``samples/helicopter_telemetry.csv`` (2450
    rows: the plain kernels, nothing to compile), the same on a CSV past the plain budget (numba compiles
-   the two kernels it uses, and caches them), and that again (loaded from the cache) (target <= 3 s).
+   the two kernels it uses, and caches them), and that again (loaded from the cache) (target <= 3 s);
+   then the four filter kernels compiled, and loaded from the cache, each timed.
 """
 
 from __future__ import annotations
@@ -35,6 +36,8 @@ REPO = HERE.parents[1]
 RATE = 200.0
 ROWS = 10_000
 """300 kB of CSV."""
+BIG_ROWS = 120_000
+"""Past the plain budget with two generators (2.4e5 samples)."""
 ARGS = ["-s", "setpoint", "-m", "angle", "-f", "mcs", "-f", "fd", "-q"]
 
 
@@ -167,16 +170,28 @@ def first_run(tmp: Path) -> None:
     env = env_with(site)
     env.pop("NUMBA_CACHE_DIR", None)
     big = tmp / "heli_big.csv"
-    write_csv(big, 150_000)  # 12.5 min at 200 Hz: past the plain budget, numba compiles
+    write_csv(big, BIG_ROWS)  # past the plain budget: numba compiles the kernels the job uses
     sample = REPO / "samples" / "helicopter_telemetry.csv"
-    steps = [("first run, the sample CSV (plain kernels)", sample),
+    steps = [("first run, the sample CSV (2450 rows: plain kernels)", sample),
              ("again", sample),
-             (f"first run past the plain budget ({150_000} rows: numba compiles mcs, fd)", big),
+             (f"first run past the plain budget ({BIG_ROWS} rows: numba compiles mcs, fd)", big),
              ("again (numba's cache)", big)]
     for label, csv in steps:
         wall, rss = run([sys.executable, "-m", "mcs_replay", "filter", str(csv), *ARGS, "-o",
                          str(tmp / "first.csv")], env)
         print(f"   {label:70s} {wall:6.2f} s  {rss:6.0f} MiB")
+    kernels = ("import time, numpy as np; from mcs_replay.filters import _mcs, _fd, _cf2, _levant; "
+               "x = np.ones(10); o = [np.empty(10) for _ in range(3)]; t = time.perf_counter(); "
+               "_mcs._mcs_kernel.compiled()(x, 0.0, *_mcs.mcs_coefficients(0.2, 0.005), *o); "
+               "a = time.perf_counter(); "
+               "_fd._fd_kernel.compiled()(x, 0.0, 0.005, 0.02, 0.99, o[0], o[1]); b = time.perf_counter(); "
+               "_cf2.cf2(x, 0.005); _levant.levant(x, 0.005); c = time.perf_counter(); "
+               "print(a - t, b - a, c - b)")
+    for label in ("compiled", "loaded from numba's cache"):
+        t = subprocess.run([sys.executable, "-c", kernels], env={**env, "MCS_REPLAY_PLAIN_BUDGET": "0"},
+                           check=True, capture_output=True, text=True, cwd=tmp).stdout.split()
+        print(f"   the kernels {label}: numba + mcs {float(t[0]):.2f} s, fd {float(t[1]):.2f} s, "
+              f"cf2 + levant {float(t[2]):.2f} s")
 
 
 def main() -> None:
