@@ -16,7 +16,8 @@ noisy); asserts nothing about time.
    (the dependencies are this Python's), then ``filter`` on ``samples/helicopter_telemetry.csv`` (2450
    rows: the plain kernels, nothing to compile), the same on a CSV past the plain budget (numba compiles
    the two kernels it uses, and caches them), and that again (loaded from the cache) (target <= 3 s);
-   then the four filter kernels compiled, and loaded from the cache, each timed.
+   then ``replay`` of the sample with the helicopter (its closed loop compiled), and again; then the four
+   filter kernels compiled, and loaded from the cache, each timed.
 """
 
 from __future__ import annotations
@@ -179,6 +180,11 @@ def first_run(tmp: Path) -> None:
     for label, csv in steps:
         wall, rss = run([sys.executable, "-m", "mcs_replay", "filter", str(csv), *ARGS, "-o",
                          str(tmp / "first.csv")], env)
+        print(f"   {label:70s} {wall:6.2f} s  {rss:6.0f} MiB")
+    replay = [sys.executable, "-m", "mcs_replay", "replay", str(sample), "-s", "setpoint", "-m", "angle",
+              "--plant", "helicopter", "--table", str(tmp / "replay.csv"), "-q"]
+    for label in ("first replay of the sample CSV (numba compiles the helicopter loop)", "again"):
+        wall, rss = run(replay, env)
         print(f"   {label:70s} {wall:6.2f} s  {rss:6.0f} MiB")
     kernels = ("import time, numpy as np; from mcs_replay.filters import _mcs, _fd, _cf2, _levant; "
                "x = np.ones(10); o = [np.empty(10) for _ in range(3)]; t = time.perf_counter(); "
