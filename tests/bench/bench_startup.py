@@ -173,8 +173,11 @@ def first_run(tmp: Path) -> None:
     big = tmp / "heli_big.csv"
     write_csv(big, BIG_ROWS)  # past the plain budget: numba compiles the kernels the job uses
     sample = REPO / "samples" / "helicopter_telemetry.csv"
-    steps = [("first run, the sample CSV (2450 rows: plain kernels)", sample),
-             ("again", sample),
+    small = tmp / "heli_300k.csv"
+    if not small.exists():
+        write_csv(small, ROWS)
+    steps = [(f"first run, the 300 kB CSV ({ROWS} rows: plain kernels, nothing compiled)", small),
+             ("again", small),
              (f"first run past the plain budget ({BIG_ROWS} rows: numba compiles mcs, fd)", big),
              ("again (numba's cache)", big)]
     for label, csv in steps:
@@ -187,17 +190,18 @@ def first_run(tmp: Path) -> None:
         wall, rss = run(replay, env)
         print(f"   {label:70s} {wall:6.2f} s  {rss:6.0f} MiB")
     kernels = ("import time, numpy as np; from mcs_replay.filters import _mcs, _fd, _cf2, _levant; "
-               "x = np.ones(10); o = [np.empty(10) for _ in range(3)]; t = time.perf_counter(); "
+               "x = np.ones(10); o = [np.empty(10) for _ in range(3)]; t0 = time.perf_counter(); "
+               "import numba; t = time.perf_counter(); "
                "_mcs._mcs_kernel.compiled()(x, 0.0, *_mcs.mcs_coefficients(0.2, 0.005), *o); "
                "a = time.perf_counter(); "
                "_fd._fd_kernel.compiled()(x, 0.0, 0.005, 0.02, 0.99, o[0], o[1]); b = time.perf_counter(); "
                "_cf2.cf2(x, 0.005); _levant.levant(x, 0.005); c = time.perf_counter(); "
-               "print(a - t, b - a, c - b)")
+               "print(t - t0, a - t, b - a, c - b)")
     for label in ("compiled", "loaded from numba's cache"):
         t = subprocess.run([sys.executable, "-c", kernels], env={**env, "MCS_REPLAY_PLAIN_BUDGET": "0"},
                            check=True, capture_output=True, text=True, cwd=tmp).stdout.split()
-        print(f"   the kernels {label}: numba + mcs {float(t[0]):.2f} s, fd {float(t[1]):.2f} s, "
-              f"cf2 + levant {float(t[2]):.2f} s")
+        print(f"   the kernels {label}: import numba {float(t[0]):.2f} s, then mcs {float(t[1]):.2f} s, "
+              f"fd {float(t[2]):.2f} s, cf2 + levant {float(t[3]):.2f} s")
 
 
 def main() -> None:
@@ -205,12 +209,14 @@ def main() -> None:
     ap.add_argument("--against", help="a git revision whose package runs the same command, alternating")
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--no-install", action="store_true", help="skip the first-run part (pip install)")
+    ap.add_argument("--only-install", action="store_true", help="only the first-run part")
     a = ap.parse_args()
     sys.path.insert(0, str(REPO))
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
-        whole_process(tmp, a.against, a.repeat)
-        break_even(a.repeat)
+        if not a.only_install:
+            whole_process(tmp, a.against, a.repeat)
+            break_even(a.repeat)
         if not a.no_install:
             first_run(tmp)
 
