@@ -35,8 +35,8 @@ import numpy as np
 
 from .exceptions import SelectorError
 
-__all__ = ["INVALID_QUATERNION_HINT", "Transform", "apply_transform", "invalid_quaternions",
-           "quaternion_from_value", "quaternion_to_euler"]
+__all__ = ["INVALID_QUATERNION_HINT", "Transform", "apply_transform", "euler_to_quaternion",
+           "invalid_quaternions", "quaternion_from_value", "quaternion_to_euler"]
 
 INVALID_QUATERNION_HINT = ("PX4 writes all zeros for a quaternion that is not valid; --skip-bad drops such "
                            "samples")
@@ -120,6 +120,28 @@ def invalid_quaternions(q: np.ndarray) -> np.ndarray:
     with np.errstate(over="ignore", invalid="ignore"):
         norm = np.sqrt(np.einsum("ij,ij->i", q, q))
     return ~(np.isfinite(q).all(axis=1) & (norm > 1e-9))
+
+
+def euler_to_quaternion(roll: np.ndarray, pitch: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+    """Convert Z-Y-X Euler angles (yaw, then pitch, then roll) to unit quaternions, body to world.
+
+    The inverse of :func:`quaternion_to_euler` within its ranges.
+
+    Parameters
+    ----------
+    roll, pitch, yaw : numpy.ndarray
+        Shape (n,), rad.
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape (n, 4): w, x, y, z.
+    """
+    cr, sr = np.cos(np.asarray(roll) / 2), np.sin(np.asarray(roll) / 2)
+    cp, sp = np.cos(np.asarray(pitch) / 2), np.sin(np.asarray(pitch) / 2)
+    cy, sy = np.cos(np.asarray(yaw) / 2), np.sin(np.asarray(yaw) / 2)
+    return np.column_stack((cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
+                            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy))
 
 
 def quaternion_to_euler(q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

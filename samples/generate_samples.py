@@ -37,6 +37,7 @@ if str(HERE.parent) not in sys.path:  # run as a script from a source checkout
 
 from mcs_replay.exceptions import InputError  # noqa: E402
 from mcs_replay.filters import mcs  # noqa: E402
+from mcs_replay.orientation import euler_to_quaternion  # noqa: E402
 from mcs_replay.plants.helicopter import (  # noqa: E402
     ADC_MAX,
     HelicopterParams,
@@ -752,23 +753,9 @@ HOVER_POSITION = (0.0, 0.0, 1.0)
 
 
 def quaternion_zyx(roll: np.ndarray, pitch: np.ndarray, yaw: np.ndarray) -> np.ndarray:
-    """Unit quaternions of Z-Y-X (yaw, then pitch, then roll) Euler angles, body to world.
-
-    Parameters
-    ----------
-    roll, pitch, yaw : numpy.ndarray
-        Shape (n,), rad.
-
-    Returns
-    -------
-    numpy.ndarray
-        Shape (n, 4): w, x, y, z.
-    """
-    cr, sr = np.cos(roll / 2), np.sin(roll / 2)
-    cp, sp = np.cos(pitch / 2), np.sin(pitch / 2)
-    cy, sy = np.cos(yaw / 2), np.sin(yaw / 2)
-    return np.column_stack((cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
-                            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy))
+    """Unit quaternions of Z-Y-X Euler angles, body to world, shape (n, 4): w, x, y, z (the package's own
+    :func:`mcs_replay.orientation.euler_to_quaternion`)."""
+    return euler_to_quaternion(roll, pitch, yaw)
 
 
 def recorder_log_times(stamps: np.ndarray, rng: np.random.Generator) -> np.ndarray:

@@ -121,3 +121,18 @@ def test_real_csv_yaw_that_wraps_is_unwrapped():
     assert np.max(np.abs(np.diff(out.values))) < 0.5
     wrapped = np.angle(np.exp(1j * out.values))
     np.testing.assert_allclose(wrapped, np.angle(np.exp(1j * raw.values)), atol=1e-12)
+
+
+def test_euler_to_quaternion_inverts_quaternion_to_euler() -> None:
+    from mcs_replay.orientation import euler_to_quaternion
+
+    rng = np.random.default_rng(5)
+    roll, yaw = rng.uniform(-3.1, 3.1, (2, 200))
+    pitch = rng.uniform(-1.5, 1.5, 200)
+    q = euler_to_quaternion(roll, pitch, yaw)
+    assert np.allclose(np.einsum("ij,ij->i", q, q), 1.0, atol=1e-12)
+    back = quaternion_to_euler(q)
+    assert np.allclose(back, (roll, pitch, yaw), atol=1e-9)
+    # a 90° yaw: (cos 45°, 0, 0, sin 45°)
+    assert np.allclose(euler_to_quaternion(np.zeros(1), np.zeros(1), np.full(1, np.pi / 2)),
+                       [[np.sqrt(0.5), 0, 0, np.sqrt(0.5)]], atol=1e-15)

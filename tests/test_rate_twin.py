@@ -352,3 +352,41 @@ def test_real_hop_chosen_by_hand_is_fitted_on_the_rate_alone(tmp_path: Path) -> 
         # every axis is judged, and a poor one is said to be poor
         assert (a["r2_holdout"] >= 0.5) or any("below 0.5" in p for p in a["problems"])
     assert "fitted on the rate alone" in r.output
+
+
+def test_replay_on_the_twin_needs_only_the_log_and_the_twin(synth: Path, fitted: dict,
+                                                            tmp_path: Path) -> None:
+    """No -s, -m, --rate or --start/--end: the streams by their PX4 names, the twin's own rate, the flight."""
+    table = tmp_path / "t.csv"
+    r = runner.invoke(app, ["replay", str(synth), "--plant", "quadrotor-rate", "--plant-params",
+                            str(fitted["dir"] / "twin.toml"), "--table", str(table)])
+    assert r.exit_code == 0, r.output
+    assert "streams from their PX4 names: roll_rate=vehicle_rates_setpoint.roll" in r.output
+    assert "roll_rate=vehicle_angular_velocity.xyz[0]" in r.output
+    assert "replaying the flight, 2.00–58.00 s (vehicle_land_detected.landed = 0)" in r.output
+    assert "ticks at 250 Hz" in r.output  # the rate in the twin (the synthetic flight's controller)
+    import csv
+
+    rows = {(row["run"], row["axis"]): row for row in csv.DictReader(table.open())}
+    for a in AXES:
+        assert float(rows[("px4", f"{a}_rate")]["r2_recorded"]) >= 0.99
+
+
+def test_replay_at_the_twins_rate_by_default(synth: Path, fitted: dict, tmp_path: Path) -> None:
+    """A twin fitted at 500 Hz replays at 500 Hz unless --rate says otherwise (its delay and D are per
+    tick)."""
+    twin = tmp_path / "t500.toml"
+    text = (fitted["dir"] / "twin.toml").read_text()
+    twin.write_text(text.replace("control_rate = 250", "control_rate = 500"))
+    assert "control_rate = 500" in twin.read_text()
+    r = runner.invoke(app, ["replay", str(synth), "--plant", "quadrotor-rate", "--plant-params", str(twin),
+                            "--start", "10", "--end", "12"])
+    assert r.exit_code == 0, r.output
+    assert "1000 ticks at 500 Hz" in r.output or "1001 ticks at 500 Hz" in r.output
+    assert "replaying the flight" not in r.output
+
+
+def test_replay_without_setpoints_on_a_paper_plant_is_one_line(capsys: pytest.CaptureFixture) -> None:
+    heli = ROOT / "samples" / "helicopter_telemetry.csv"
+    code, _, err = cli_in_process(capsys, "replay", str(heli), "--plant", "helicopter")
+    assert_one_line_error(code, err, str(heli), "needs setpoints", "-s AXIS=SELECTOR", "angle")

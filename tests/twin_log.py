@@ -84,11 +84,18 @@ def write_twin_folder(folder: Path, *, duration_s: float = 60.0, ground_s: float
     sp = pilot_setpoints(n, h, rng)
     sp[:g] = 0.0
     sp[n - g:] = 0.0
-    batch = simulate_rate_twin({f"{a}_rate": sp[:, j] for j, a in enumerate(AXES)}, h,
+    # the loop runs from take-off to touch-down only: on the ground PX4 holds the rate integrator (it updates
+    # it only when not landed) and resets it at arming, and the ground holds the vehicle, so a flight starts
+    # from rest with the integrator at 0, whatever the twin's bias
+    air = slice(g, n - g)
+    batch = simulate_rate_twin({f"{a}_rate": sp[air, j] for j, a in enumerate(AXES)}, h,
                                [Run("px4", parse_filter_spec("fd:tau=0"), {"kff": 0.0})], params=twin,
                                noise=Noise(sensor=noise, seed=seed))
-    rate = np.stack([batch.signals[f"{a}_rate"][0] for a in AXES], axis=1) + rng.normal(0.0, noise, (n, 3))
-    cmd = np.stack([batch.signals[f"u_{a}"][0] for a in AXES], axis=1)
+    rate = np.zeros((n, 3))
+    cmd = np.zeros((n, 3))
+    rate[air] = np.stack([batch.signals[f"{a}_rate"][0] for a in AXES], axis=1)
+    cmd[air] = np.stack([batch.signals[f"u_{a}"][0] for a in AXES], axis=1)
+    rate += rng.normal(0.0, noise, (n, 3))
     if pure_noise:
         rate = rng.normal(0.0, 0.5, (n, 3))
         cmd = rng.normal(0.0, 0.1, (n, 3))

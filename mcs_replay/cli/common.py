@@ -261,14 +261,20 @@ class ProgressBar(Stages):
             err(f"mcs-replay: {self._done}/{self._total} {self.unit}")
 
 
-SetpointOpt = Annotated[list[str], typer.Option(
-    "-s", "--setpoint", metavar="[NAME=]SELECTOR[*SCALE]",
-    help="A setpoint stream; repeatable. SELECTOR: a CSV column (Roll reference [rad]), an MCAP message "
+_SETPOINT_HELP = (
+    "A setpoint stream; repeatable. SELECTOR: a CSV column (Roll reference [rad]), an MCAP message "
     "path (/joy.axes[1], /fmu/out/vehicle_rates_setpoint.roll) or a ULog TOPIC[:INSTANCE].FIELD "
     "(vehicle_rates_setpoint.roll, vehicle_angular_velocity.xyz[2], vehicle_attitude:1.q[0]); or a "
     "transform of one: roll(Q), pitch(Q), yaw(Q) of a quaternion Q (vehicle_attitude_setpoint.q_d; w, x, y, "
     "z), unwrap(ANGLE) of an angle that wraps at ±π. SCALE multiplies every sample (e.g. stick [-1, 1] -> "
-    "rad). `mcs-replay info LOG` lists the selectors.")]
+    "rad). `mcs-replay info LOG` lists the selectors.")
+SetpointOpt = Annotated[list[str], typer.Option(
+    "-s", "--setpoint", metavar="[NAME=]SELECTOR[*SCALE]", help=_SETPOINT_HELP)]
+ReplaySetpointOpt = Annotated[list[str] | None, typer.Option(
+    "-s", "--setpoint", metavar="[NAME=]SELECTOR[*SCALE]",
+    show_default="quadrotor-rate: the PX4 rate setpoints; else required",
+    help=_SETPOINT_HELP + " The twin (--plant quadrotor-rate) finds its streams by their PX4 names when -s "
+    "and -m are left out, and replays the flight when --start/--end are.")]
 MeasuredOpt = Annotated[list[str] | None, typer.Option(
     "-m", "--measured", metavar="[NAME=]SELECTOR", show_default="none",
     help="The measured state of the setpoint of the same NAME (selectors and transforms as -s); unnamed, "

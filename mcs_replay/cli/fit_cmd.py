@@ -3,6 +3,7 @@ twin of a multicopter from its PX4 log (``--plant quadrotor-rate``)."""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -167,7 +168,8 @@ def _print_fit(title: str, r: Any) -> None:
         table.add_column(Text(col), justify="left" if col == "parameter" else "right")
     for n in r.names:
         se = "unavailable" if n in r.stderr_notes else fmt(r.stderr[n], 2)
-        table.add_row(Text(n), Text(fmt(r.fitted[n], 6)), Text(se), Text(fmt(r.start[n], 6)),
+        table.add_row(Text(n), Text(_to_its_error(r.fitted[n], r.stderr.get(n))), Text(se),
+                      Text(fmt(r.start[n], 6)),
                       Text(fmt(r.default[n], 6)))
     out.print(table)
     combos = Table(title=Text("identifiable combinations"), title_justify="left")
@@ -184,3 +186,13 @@ def _print_fit(title: str, r: Any) -> None:
         typer.echo(f"{n}: standard error unavailable: {note}")
     for problem in r.problems:
         typer.echo(f"POOR FIT: {problem}")
+
+
+def _to_its_error(value: float, se: float | None) -> str:
+    """A fitted value to the digit of its standard error's second significant digit (the digits below it
+    are noise, and they differ between machines and library versions); 6 significant digits without one."""
+    if se is None or not (math.isfinite(se) and se > 0) or not math.isfinite(value) or value == 0:
+        return fmt(value, 6)
+    digits = math.floor(math.log10(abs(value))) - math.floor(math.log10(se)) + 2
+    return fmt(value, min(6, max(2, digits)))
+

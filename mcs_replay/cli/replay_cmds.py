@@ -24,9 +24,9 @@ from .common import (
     PlantParamsOpt,
     PlotOpt,
     QuietOpt,
+    ReplaySetpointOpt,
     SeedOpt,
     SetpointModeOpt,
-    SetpointOpt,
     SpawnOpt,
     Stages,
     StepsOpt,
@@ -50,10 +50,10 @@ __all__ = ["replay", "reproduce"]
 @log_command()
 def replay(
     log: LogArg,
-    setpoint: SetpointOpt,
     plant: PlantOpt,
     read: ReadOptions,
     window: Window,
+    setpoint: ReplaySetpointOpt = None,
     measured: MeasuredOpt = None,
     setpoint_mode: SetpointModeOpt = None,
     frame: FrameOpt = None,
@@ -93,7 +93,8 @@ def replay(
     live = live_target(spawn, connect)
     if rrd is not None and str(rrd) == "-":
         take_stdout()
-    job = ReplayJob(log=log, setpoints=signal_specs(setpoint), measured=signal_specs(measured), plant=plant,
+    job = ReplayJob(log=log, setpoints=signal_specs(setpoint or []), measured=signal_specs(measured),
+                    plant=plant,
                     setpoint_mode=setpoint_mode, frame=parse_frame(frame), kinematics=kinematics,
                     runs=list(runs or []), mode=compare_mode(compare),
                     noise=parse_noise(noise, seed), plant_params=plant_params, read=read, window=window,

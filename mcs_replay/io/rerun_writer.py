@@ -184,11 +184,9 @@ class Body3D:
         numpy.ndarray
             Shape (n, 4).
         """
-        cr, sr = np.cos(roll / 2), np.sin(roll / 2)
-        cp, sp = np.cos(pitch / 2), np.sin(pitch / 2)
-        cy, sy = np.cos(yaw / 2), np.sin(yaw / 2)
-        return np.stack([sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
-                         cr * cp * sy - sr * sp * cy, cr * cp * cy + sr * sp * sy], axis=1)
+        from ..orientation import euler_to_quaternion
+
+        return euler_to_quaternion(roll, pitch, yaw)[:, [1, 2, 3, 0]]
 
 
 @dataclass(frozen=True, eq=False)

@@ -8,6 +8,7 @@ requested outputs.
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -15,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from ..exceptions import InputError
+from ..exceptions import InputError, McsReplayWarning
 from ..frames import Frame, batch_in_frame, describe_frame, model_fields, resolve_frame, to_model
 from ..metrics import DEFAULT_DETECTION, StepDetection, score_batch
 from ..signals import SignalSpec
@@ -131,17 +132,24 @@ def run_replay_job(job: ReplayJob, *, command_line: Sequence[str] = (),
     from ..io.readers import read_signals
 
     _check_outputs(job)  # the preflight: every output path, then the job's size, before the log is read
+    if plant.px4_flight and (not job.setpoints or not job.measured):
+        job = _px4_streams(job, axes, progress)
+    if not job.setpoints:
+        raise InputError(f"the {plant.name} needs setpoints: give -s AXIS=SELECTOR for its axes "
+                         f"({', '.join(axes)})", source=str(job.log))
     probe = probe_log(job.log, job.read)
-    rate_hz = job.window.rate_hz if job.window.rate_hz is not None else plant.rate_hz
+    rate_hz = job.window.rate_hz if job.window.rate_hz is not None else plant.rate_for(params)[0]
     if probe is not None:
         _check_size(job, probe, rate_hz, len(axes), len(runs))
     at_stage("read")
     progress.stage(f"reading {job.log}")
     signals = read_signals(job.log, [*job.setpoints, *job.measured], job.read)
+    if plant.px4_flight and job.window.start_s is None and job.window.end_s is None:
+        job = _flight_window(job, signals, progress)
     if probe is None:  # ULog, bags, an MCAP without summary: estimated from what was read, before the work
         _check_size(job, probe_signals(signals, len(job.setpoints)), rate_hz, len(axes), len(runs))
     sampled = sample_log(job.log, job.setpoints, job.measured, read=job.read, window=job.window, plant=plant,
-                         setpoint_mode=setpoint_mode, note=progress.info, signals=signals)
+                         setpoint_mode=setpoint_mode, note=progress.info, signals=signals, params=params)
     log, grid, named = sampled.log, sampled.grid, sampled.pairs
     frame, frame_reason = resolve_frame(job.frame, frame_axes, log.format.value,
                                         [s.selector for s in (*job.setpoints, *job.measured)], plant.name)
@@ -287,6 +295,51 @@ def _file(rrd: Path | None) -> Path | None:
     return None if rrd is None or str(rrd) == "-" else rrd
 
 
+def _px4_streams(job: ReplayJob, axes: Sequence[str], progress: Progress) -> ReplayJob:
+    """The job with the rate loop's streams the user left out taken from their PX4 names
+    (:data:`~.flight.DEFAULT_SOURCES`): every axis's setpoint when no ``-s`` is given, the measured rate of
+    every setpoint axis when no ``-m`` is given."""
+    from ..io.readers import log_info, numeric_fields
+    from .flight import LogStreams, choose_source
+
+    streams = LogStreams(job.log, job.read, numeric_fields(log_info(job.log, job.read)))
+    setpoints = list(job.setpoints)
+    if not setpoints:
+        for axis in axes:
+            spec = choose_source("setpoint", axis.removesuffix("_rate"), {}, streams, True)
+            assert spec is not None
+            setpoints.append(replace(spec, name=axis))
+    measured = list(job.measured)
+    if not measured:
+        for sp in setpoints:
+            spec = choose_source("measured", sp.name.removesuffix("_rate"), {}, streams, False)
+            if spec is not None:
+                measured.append(replace(spec, name=sp.name, named=True))
+    chosen = [f"{s.name}={s.selector}" for s in (*setpoints, *measured)
+              if s not in job.setpoints and s not in job.measured]
+    if chosen:
+        progress.info(f"streams from their PX4 names: {', '.join(chosen)}")
+    return replace(job, setpoints=setpoints, measured=measured)
+
+
+def _flight_window(job: ReplayJob, signals: Any, progress: Progress) -> ReplayJob:
+    """The job with its window set to the flight (first take-off to last landing) when the log shows one;
+    else the whole log, and a warning."""
+    from ..io.readers import log_info, numeric_fields
+    from .flight import LogStreams, flown_segments
+
+    streams = LogStreams(job.log, job.read, numeric_fields(log_info(job.log, job.read)))
+    try:
+        segs, reason = flown_segments(streams, signals.start_ns, signals.end_ns)
+    except InputError as e:
+        warnings.warn(McsReplayWarning(f"{job.log}: no flight found ({e.message}): the whole log is "
+                                       "replayed; --start/--end choose a part"), stacklevel=2)
+        return job
+    a, b = (segs[0][0] - signals.start_ns) / 1e9, (segs[-1][1] - signals.start_ns) / 1e9
+    progress.info(f"replaying the flight, {a:.2f}–{b:.2f} s ({reason}); --start/--end choose another part")
+    return replace(job, window=replace(job.window, start_s=a, end_s=b))
+
+
 def _check_size(job: ReplayJob, probe: Any, rate_hz: float, axes: int, runs: int) -> None:
     from .preflight import check_job_size
 
@@ -409,12 +462,3 @@ def _unit(axis: str) -> str:
     if axis.endswith("_rate"):
         return "rad/s"
     return "m" if axis in ("x", "y", "z") else "rad"
-
-
-def _quaternion_xyzw(roll: np.ndarray, pitch: np.ndarray, yaw: np.ndarray) -> np.ndarray:
-    """Z-Y-X Euler angles (rad, shape (n,)) to body-to-world quaternions (x, y, z, w), shape (n, 4)."""
-    cr, sr = np.cos(roll / 2), np.sin(roll / 2)
-    cp, sp = np.cos(pitch / 2), np.sin(pitch / 2)
-    cy, sy = np.cos(yaw / 2), np.sin(yaw / 2)
-    return np.stack([sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
-                     cr * cp * sy - sr * sp * cy, cr * cp * cy + sr * sp * sy], axis=1)

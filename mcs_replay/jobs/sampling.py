@@ -15,7 +15,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from ..exceptions import McsReplayError
 from ..io import DEFAULT_READ, LogSignals, ReadOptions
@@ -51,7 +51,7 @@ def sample_log(path: Path, setpoints: Sequence[SignalSpec], measured: Sequence[S
                read: ReadOptions = DEFAULT_READ, window: Window = DEFAULT_WINDOW,
                plant: PlantDef | None = None, setpoint_mode: str | None = None, by_axis: bool = True,
                min_ticks: int = 2, signals: LogSignals | None = None,
-               note: Callable[[str], None] | None = None) -> SampledLog:
+               note: Callable[[str], None] | None = None, params: Any = None) -> SampledLog:
     """Read a log's setpoints (and measured states) and hold them on one tick grid.
 
     Parameters
@@ -78,6 +78,9 @@ def sample_log(path: Path, setpoints: Sequence[SignalSpec], measured: Sequence[S
         The signals, already read (a sweep's client reads them for its workers); None: read them here.
     note : callable, optional
         Told each of the reader's notes as soon as the log is read; None: they are in ``log.notes``.
+    params : object, optional
+        The plant's parameters: a twin's own controller rate is the default rate
+        (:meth:`~mcs_replay.sim.registry.PlantDef.rate_for`).
 
     Returns
     -------
@@ -97,7 +100,7 @@ def sample_log(path: Path, setpoints: Sequence[SignalSpec], measured: Sequence[S
         note(text)
     n_sp = len(setpoints)
     pairs = pair_signals(log.signals[:n_sp], log.signals[n_sp:], named=[m.named for m in measured])
-    default_rate = None if plant is None else RateChoice(plant.rate_hz, f"the {plant.name}'s control rate")
+    default_rate = None if plant is None else RateChoice(*plant.rate_for(params))
     if plant is not None and by_axis:
         named = plant.name_setpoints(pairs, plant.resolve_mode(setpoint_mode)[0])
     else:

@@ -297,11 +297,11 @@ def _read(job: SweepJob, log: Path) -> Any:
     return read_signals(log, [*job.setpoints, *job.measured], job.read)
 
 
-def _sample(job: SweepJob, log: Path, plant: Any, data: Any = None, *,
+def _sample(job: SweepJob, log: Path, plant: Any, data: Any = None, *, params: Any = None,
             to_model_frame: bool = True) -> tuple[SampledLog, Frame | None, str]:
     """The log held on its grid, with a plant in the model's frame (``to_model_frame``), its frame and why."""
     sampled = sample_log(log, job.setpoints, job.measured, read=job.read, window=job.window, plant=plant,
-                         setpoint_mode=job.setpoint_mode, signals=data)
+                         setpoint_mode=job.setpoint_mode, signals=data, params=params)
     for note in sampled.log.notes:
         warnings.warn(McsReplayWarning(f"{log}: {note}"), stacklevel=2)
     if plant is None:
@@ -436,7 +436,7 @@ def sweep_log(task: _Task, signals: Any = None) -> tuple[list[dict[str, Any]], d
         warnings.simplefilter("always", McsReplayWarning)
         job = task.job
         plant = get_plant(job.plant) if job.plant else None
-        sampled, frame, frame_reason = _sample(job, task.log, plant, signals)
+        sampled, frame, frame_reason = _sample(job, task.log, plant, signals, params=task.plant_params)
         h0 = sampled.grid.h0
         if not task.checked:
             check_settings(task.settings, h0, [parse_grid_spec(t) if plant is None else
@@ -1167,7 +1167,7 @@ def _responses(job: SweepJob, log: Path, plant: Any, params: Any, gains: dict[st
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", McsReplayWarning)
-        sampled, frame, _ = _sample(job, log, plant, to_model_frame=False)
+        sampled, frame, _ = _sample(job, log, plant, params=params, to_model_frame=False)
         grid = sampled.grid
         out: dict[str, dict[str, dict[str, np.ndarray]]] = {}
         if plant is None:

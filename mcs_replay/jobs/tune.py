@@ -389,11 +389,11 @@ class _LogData:
     steps: dict[str, Steps] = field(default_factory=dict)
 
 
-def _read_log(path: Path, job: TuneJob, plant: Any, setpoint_mode: str) -> _LogData:
+def _read_log(path: Path, job: TuneJob, plant: Any, setpoint_mode: str, params: Any = None) -> _LogData:
     """The log's setpoints (and measured states) held at the plant's ticks, as ``replay`` samples them,
     in the model's frame."""
     sampled = sample_log(path, job.setpoints, job.measured, read=job.read, window=job.window, plant=plant,
-                         setpoint_mode=setpoint_mode,
+                         setpoint_mode=setpoint_mode, params=params,
                          note=lambda text: warnings.warn(f"{path}: {text}", McsReplayWarning, stacklevel=2))
     grid = sampled.grid
     frame, _ = resolve_frame(job.frame, plant.frame_axes(setpoint_mode), sampled.log.format.value,
@@ -800,7 +800,7 @@ def run_tune_job(job: TuneJob, *, progress: Progress | None = None) -> TuneRepor
         logs = []
         for path in job.logs:
             progress.stage(f"reading {path}")
-            logs.append(_read_log(Path(path), job, plant, setpoint_mode))
+            logs.append(_read_log(Path(path), job, plant, setpoint_mode, params))
         problem = TuneProblem(plant, logs, base, base_spec, names, job.metric, params, job.mode,
                               setpoint_mode, job.noise)
         problem.use(executor)

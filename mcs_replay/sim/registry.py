@@ -79,6 +79,25 @@ class PlantDef:
     log_frame: bool = False
     """The plant lives in the log's own frame (the rate twin, identified in it): no frame conversion, and
     ``--frame`` is refused."""
+    rate_param: str | None = None
+    """The field of the plant's parameters that holds the controller's rate, Hz (the twin's ``control_rate``,
+    the rate it was fitted at): the default tick rate of a replay instead of :attr:`rate_hz`. None: the
+    parameters hold none."""
+    px4_flight: bool = False
+    """Its logs are PX4 flights: a replay with no ``-s`` takes the rate loop's streams from their PX4 names
+    and, with no ``--start/--end``, replays the flight (first take-off to last landing)."""
+
+    def rate_for(self, params: Any) -> tuple[float, str]:
+        """The default tick rate with these parameters, Hz, and why.
+
+        Parameters
+        ----------
+        params : object
+            The plant's parameters (:func:`load_plant_params`).
+        """
+        if self.rate_param is not None and getattr(params, self.rate_param, None):
+            return float(getattr(params, self.rate_param)), f"the twin's {self.rate_param}"
+        return self.rate_hz, f"the {self.name}'s control rate"
 
     def resolve_mode(self, mode: str | None) -> tuple[str, tuple[str, ...]]:
         """The setpoint mode (``None``: the default) and its axes.
@@ -251,7 +270,8 @@ def _rate_twin() -> PlantDef:
         channels={"state": tuple(f"{a}_rate" for a in AXES),
                   "reference": tuple(n for a in AXES for n in (f"ref_{a}_rate", f"ref_{a}_acc")),
                   "command": tuple(n for a in AXES for n in (f"u_{a}", f"i_{a}"))},
-        log_frame=True, params_note=_twin_note, default_gains="the log's")
+        log_frame=True, params_note=_twin_note, default_gains="the log's", rate_param="control_rate",
+        px4_flight=True)
 
 
 def _twin_note(path: Path) -> str:
