@@ -21,7 +21,9 @@ a ramp's q̇ is its slope with no lag (order >= 1).
 
 from __future__ import annotations
 
+import functools
 import math
+from fractions import Fraction
 
 import numpy as np
 
@@ -76,13 +78,42 @@ def sg_coefficients(window: int, order: int, h0: float) -> np.ndarray:
         delta=h0, pos=window - 1, use="conv")``.
     """
     window, order = _check(window, order)
-    V, span = _basis(window, order)
-    P = np.linalg.pinv(V)  # (order + 1, window): polynomial coefficients in scaled time
     W = np.zeros((3, window))
-    T = span * h0  # seconds per unit of scaled time
-    for d in range(min(order, 2) + 1):
-        W[d] = math.factorial(d) * P[d] / T**d
+    for d, weights in enumerate(_exact_weights(window, order)):
+        W[d] = weights / h0**d
     return W
+
+
+@functools.lru_cache(maxsize=256)
+def _exact_weights(window: int, order: int) -> tuple[np.ndarray, ...]:
+    """d!·(row d of the fit's pseudo-inverse) at the integer times -j, for d = 0 .. min(order, 2).
+
+    Computed in exact rational arithmetic and rounded once: the normal equations' matrix of power sums
+    is inverted as fractions, each weight is an integer polynomial in j over one common denominator,
+    and Python's int division rounds it correctly. A floating-point pseudo-inverse of the Vandermonde
+    matrix loses up to cond · ε (5e-10 relative at order 10), and by how much depends on the machine's
+    LAPACK; these weights are the same to the bit everywhere.
+    """
+    n = order + 1
+    sums = [sum((-j) ** k for j in range(window)) for k in range(2 * order + 1)]
+    aug = [[Fraction(sums[r + c]) for c in range(n)] + [Fraction(int(r == c)) for c in range(n)]
+           for r in range(n)]
+    for c in range(n):  # Gauss-Jordan on [N | I]; N is positive definite, so no pivot is zero
+        pivot = aug[c][c]
+        aug[c] = [v / pivot for v in aug[c]]
+        for r in range(n):
+            if r != c and aug[r][c] != 0:
+                f = aug[r][c]
+                aug[r] = [a - f * b for a, b in zip(aug[r], aug[c], strict=True)]
+    out = []
+    for d in range(min(order, 2) + 1):
+        row = aug[d][n:]
+        den = math.lcm(*(v.denominator for v in row))
+        num = [v.numerator * (den // v.denominator) * math.factorial(d) for v in row]
+        weights = np.array([sum(c * (-j) ** i for i, c in enumerate(num)) / den for j in range(window)])
+        weights.flags.writeable = False  # cached: shared by every caller
+        out.append(weights)
+    return tuple(out)
 
 
 def sg_reference(x: np.ndarray, h0: float, window: int = DEFAULT_WINDOW, order: int = DEFAULT_ORDER,
