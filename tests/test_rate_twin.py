@@ -294,7 +294,7 @@ def test_fit_checks_its_outputs_before_reading(tmp_path: Path, capsys: pytest.Ca
     assert not (tmp_path / "t.toml").exists()
 
 
-ROBOLOGS = ROOT / "tests" / "data" / "px4_robologs_twin"  # a real quad's two hops (see its ORIGIN.md)
+HOPS = ROOT / "samples" / "px4_quad_hops.ulg"  # a real quad's two hops (robologs, MPL-2.0; samples/README.md)
 
 
 def test_covered_segments_cut_where_a_stream_is_missing() -> None:
@@ -332,15 +332,18 @@ def test_a_stream_that_starts_late_is_not_held_back_over_the_flight(tmp_path: Pa
 
 
 def test_real_hops_without_logged_setpoints_are_refused_saying_why(capsys: pytest.CaptureFixture) -> None:
-    code, _, err = cli_in_process(capsys, "fit", str(ROBOLOGS), "--plant", "quadrotor-rate", "-q")
-    assert_one_line_error(code, err, str(ROBOLOGS), "1.94–3.64 s, 5.19–6.17 s",
-                          "vehicle_rates_setpoint.roll has samples only at 3.97–9.17 s",
-                          "shorter than 1 s: 5.19–6.17 s", "--start/--end")
+    """The land detector has it in the air at 1.83-3.53 s and 5.08-6.06 s, but the rate setpoints were
+    logged from 3.86 s only, and the second hop is under a second: nothing to fit, and the error says
+    all of it (it used to fit the first hop on a setpoint held back from 3.86 s)."""
+    code, _, err = cli_in_process(capsys, "fit", str(HOPS), "--plant", "quadrotor-rate", "-q")
+    assert_one_line_error(code, err, str(HOPS), "1.83–3.53 s, 5.08–6.06 s",
+                          "vehicle_rates_setpoint.roll has samples only at 3.86–9.06 s",
+                          "shorter than 1 s: 5.08–6.06 s", "--start/--end")
 
 
 def test_real_hop_chosen_by_hand_is_fitted_on_the_rate_alone(tmp_path: Path) -> None:
     out = tmp_path / "hop.json"
-    r = runner.invoke(app, ["fit", str(ROBOLOGS), "--plant", "quadrotor-rate", "--start", "4.7",
+    r = runner.invoke(app, ["fit", str(HOPS), "--plant", "quadrotor-rate", "--start", "4.7",
                             "--end", "6.7", "--json", str(out)])
     assert r.exit_code == 0, r.output
     report = json.loads(out.read_text())
