@@ -294,7 +294,7 @@ def test_fit_checks_its_outputs_before_reading(tmp_path: Path, capsys: pytest.Ca
     assert not (tmp_path / "t.toml").exists()
 
 
-ROBOLOGS = ROOT / "tests" / "data" / "px4_robologs_twin"  # a real quad's two hops (see its ORIGIN.md)
+HOPS = ROOT / "samples" / "px4_quad_hops.ulg"  # a real quad's two hops (robologs, MPL-2.0; samples/README.md)
 
 
 def test_covered_segments_cut_where_a_stream_is_missing() -> None:
@@ -332,15 +332,18 @@ def test_a_stream_that_starts_late_is_not_held_back_over_the_flight(tmp_path: Pa
 
 
 def test_real_hops_without_logged_setpoints_are_refused_saying_why(capsys: pytest.CaptureFixture) -> None:
-    code, _, err = cli_in_process(capsys, "fit", str(ROBOLOGS), "--plant", "quadrotor-rate", "-q")
-    assert_one_line_error(code, err, str(ROBOLOGS), "1.94–3.64 s, 5.19–6.17 s",
-                          "vehicle_rates_setpoint.roll has samples only at 3.97–9.17 s",
-                          "shorter than 1 s: 5.19–6.17 s", "--start/--end")
+    """The land detector has it in the air at 1.83-3.53 s and 5.08-6.06 s, but the rate setpoints were
+    logged from 3.86 s only, and the second hop is under a second: nothing to fit, and the error says
+    all of it (it used to fit the first hop on a setpoint held back from 3.86 s)."""
+    code, _, err = cli_in_process(capsys, "fit", str(HOPS), "--plant", "quadrotor-rate", "-q")
+    assert_one_line_error(code, err, str(HOPS), "1.83–3.53 s, 5.08–6.06 s",
+                          "vehicle_rates_setpoint.roll has samples only at 3.86–9.06 s",
+                          "shorter than 1 s: 5.08–6.06 s", "--start/--end")
 
 
 def test_real_hop_chosen_by_hand_is_fitted_on_the_rate_alone(tmp_path: Path) -> None:
     out = tmp_path / "hop.json"
-    r = runner.invoke(app, ["fit", str(ROBOLOGS), "--plant", "quadrotor-rate", "--start", "4.7",
+    r = runner.invoke(app, ["fit", str(HOPS), "--plant", "quadrotor-rate", "--start", "4.7",
                             "--end", "6.7", "--json", str(out)])
     assert r.exit_code == 0, r.output
     report = json.loads(out.read_text())
@@ -352,3 +355,41 @@ def test_real_hop_chosen_by_hand_is_fitted_on_the_rate_alone(tmp_path: Path) -> 
         # every axis is judged, and a poor one is said to be poor
         assert (a["r2_holdout"] >= 0.5) or any("below 0.5" in p for p in a["problems"])
     assert "fitted on the rate alone" in r.output
+
+
+def test_replay_on_the_twin_needs_only_the_log_and_the_twin(synth: Path, fitted: dict,
+                                                            tmp_path: Path) -> None:
+    """No -s, -m, --rate or --start/--end: the streams by their PX4 names, the twin's own rate, the flight."""
+    table = tmp_path / "t.csv"
+    r = runner.invoke(app, ["replay", str(synth), "--plant", "quadrotor-rate", "--plant-params",
+                            str(fitted["dir"] / "twin.toml"), "--table", str(table)])
+    assert r.exit_code == 0, r.output
+    assert "streams from their PX4 names: roll_rate=vehicle_rates_setpoint.roll" in r.output
+    assert "roll_rate=vehicle_angular_velocity.xyz[0]" in r.output
+    assert "replaying the flight, 2.00–58.00 s (vehicle_land_detected.landed = 0)" in r.output
+    assert "ticks at 250 Hz" in r.output  # the rate in the twin (the synthetic flight's controller)
+    import csv
+
+    rows = {(row["run"], row["axis"]): row for row in csv.DictReader(table.open())}
+    for a in AXES:
+        assert float(rows[("px4", f"{a}_rate")]["r2_recorded"]) >= 0.99
+
+
+def test_replay_at_the_twins_rate_by_default(synth: Path, fitted: dict, tmp_path: Path) -> None:
+    """A twin fitted at 500 Hz replays at 500 Hz unless --rate says otherwise (its delay and D are per
+    tick)."""
+    twin = tmp_path / "t500.toml"
+    text = (fitted["dir"] / "twin.toml").read_text()
+    twin.write_text(text.replace("control_rate = 250", "control_rate = 500"))
+    assert "control_rate = 500" in twin.read_text()
+    r = runner.invoke(app, ["replay", str(synth), "--plant", "quadrotor-rate", "--plant-params", str(twin),
+                            "--start", "10", "--end", "12"])
+    assert r.exit_code == 0, r.output
+    assert "1000 ticks at 500 Hz" in r.output or "1001 ticks at 500 Hz" in r.output
+    assert "replaying the flight" not in r.output
+
+
+def test_replay_without_setpoints_on_a_paper_plant_is_one_line(capsys: pytest.CaptureFixture) -> None:
+    heli = ROOT / "samples" / "helicopter_telemetry.csv"
+    code, _, err = cli_in_process(capsys, "replay", str(heli), "--plant", "helicopter")
+    assert_one_line_error(code, err, str(heli), "needs setpoints", "-s AXIS=SELECTOR", "angle")
