@@ -127,6 +127,7 @@ KEYS: dict[str, Key] = {k.name: k for k in (
     Key("jobs", Kind.INT, "sweep: worker processes"),
     Key("cluster", Kind.STR, "sweep/tune: a Dask scheduler address"),
     Key("keep-going", Kind.BOOL, "sweep: skip the logs that fail, list why"),
+    Key("resume", Kind.PATH, "sweep: the results dataset to keep and resume from"),
     Key("segment", Kind.FLOAT, "fit: multiple-shooting segment, s"),
     Key("axes", Kind.STR, "fit --plant quadrotor-rate: the axes to fit (roll,pitch,yaw)"),
     Key("holdout", Kind.FLOAT, "fit --plant quadrotor-rate: the last part of the flown time held out"),

@@ -86,7 +86,14 @@ def sweep(
     cluster: Annotated[str | None, typer.Option(
         "--cluster", metavar="tcp://HOST:PORT", show_default="local processes",
         help="Run on the workers of this Dask scheduler instead of "
-        "local processes (pip install 'mcs-replay[cluster]'); the logs' signals are sent to them.")] = None,
+        "local processes (pip install 'mcs-replay[cluster]'), or local[:N] for a cluster of N local workers; "
+        "the workers read the logs themselves: paths they share, or http(s):// and s3:// URLs.")] = None,
+    resume: Annotated[Path | None, typer.Option(
+        "--resume", metavar="DIR", show_default="not kept",
+        help="Keep every finished log × setting result in DIR (a Parquet dataset keyed by the log's content "
+        "hash and the setting) as it arrives, and compute only what is not there yet. Without it the results "
+        "stream into TABLE.results beside the table while the sweep runs, left there if it is interrupted "
+        "(resume with --resume TABLE.results).")] = None,
     keep_going: Annotated[bool, typer.Option(
         "--keep-going", show_default="off", help="Skip a log that fails (each listed with why at the end) "
         "instead of stopping at the first.")] = False,
@@ -119,8 +126,11 @@ def sweep(
     from ..jobs.sweep import SweepJob, parse_pareto, run_sweep_job
     from ..sim import parse_noise
 
+    from ..io.remote import as_location, is_url
+
+    logs = [as_location(p) for p in logs]  # type: ignore[misc]  # a URL stays a URL
     n_settings = _grid_size(grids)
-    preflight(list(logs), [("--table", table, (".csv", ".parquet")),
+    preflight([p for p in logs if not is_url(p)], [("--table", table, (".csv", ".parquet")),
                            ("--summary", summary, (".csv", ".parquet")),
                            ("--rrd", rrd, (".rrd",)), ("--plot", plot, (".png",))],
               read=read, window=window, limits=limits, signals=len(setpoint or []) or 1,
@@ -131,7 +141,7 @@ def sweep(
         gains=gains, compare=compare_mode(compare),
         noise=parse_noise(noise, seed), plant_params=plant_params, read=read, window=window, metric=metric,
         pareto=parse_pareto(pareto, plant is not None) if pareto else None,
-        jobs=jobs, cluster=cluster, keep_going=keep_going, table=table, summary=summary, rrd=rrd, plot=plot,
+        jobs=jobs, cluster=cluster, keep_going=keep_going, resume=resume, table=table, summary=summary, rrd=rrd, plot=plot,
         step_detection=step_detection(steps))
     bar = ProgressBar(quiet, unit="log × setting")
     try:

@@ -22,8 +22,9 @@ and shared data lost with its workers is sent again. The workers this module sta
 :data:`WORKER_MALLOC_ENV`. :func:`connect_cluster` fails in one line within its timeout
 against whatever is not a Dask scheduler.
 
-The work travels as data: the callers ship the selected signals, never paths,
-so cluster workers need mcs-replay installed but not the logs.
+What travels is the work's description: ``sweep`` sends each piece's log as a path or URL and its options,
+and the workers read their own logs (:mod:`mcs_replay.io.remote`), so the client's memory and time do not
+grow with the fleet; :meth:`Executor.share` sends data every piece needs once.
 """
 
 from __future__ import annotations
@@ -182,7 +183,8 @@ class Executor:
     """Where the work runs, for the user."""
 
     def map(self, fn: Callable[..., Any], items: Sequence[tuple[Any, ...]],
-            on_done: Callable[[int], None] | None = None, keep_going: bool = False) -> list[Any]:
+            on_done: Callable[[int], None] | None = None, keep_going: bool = False,
+            on_result: Callable[[int, Any], None] | None = None) -> list[Any]:
         """Run ``fn(*args)`` for every argument tuple; return the results in order.
 
         Parameters
@@ -197,6 +199,10 @@ class Executor:
             A piece that raises a :class:`~mcs_replay.exceptions.McsReplayError` gives a
             :class:`PieceFailed` in its place, and the others run on; False: the first such error is raised.
             Other errors are always raised.
+        on_result : callable, optional
+            Called with a piece's index and its result (or :class:`PieceFailed`) as soon as it is in, before
+            ``on_done``, in this process: where a caller streams the results away (a sweep's results
+            dataset), so that an interrupted map leaves every piece finished before.
 
         Returns
         -------
@@ -205,7 +211,10 @@ class Executor:
         """
         results = []
         for i, args in enumerate(items):
-            results.append(_result(_run_piece(fn, -1, args), keep_going))
+            value = _run_piece(fn, -1, args)
+            results.append(_result(value, keep_going))
+            if on_result is not None:
+                on_result(i, value)
             if on_done is not None:
                 on_done(i)
         return results
@@ -267,12 +276,13 @@ class ProcessExecutor(Executor):
         self._pool = self._new_pool()
 
     def map(self, fn: Callable[..., Any], items: Sequence[tuple[Any, ...]],
-            on_done: Callable[[int], None] | None = None, keep_going: bool = False) -> list[Any]:
+            on_done: Callable[[int], None] | None = None, keep_going: bool = False,
+            on_result: Callable[[int, Any], None] | None = None) -> list[Any]:
         """Run ``fn`` on every item in the pool, results in order; a worker's error is raised here.
 
         Parameters
         ----------
-        fn, items, on_done, keep_going
+        fn, items, on_done, keep_going, on_result
             As :meth:`Executor.map`.
         """
         from concurrent.futures import as_completed
@@ -285,6 +295,8 @@ class ProcessExecutor(Executor):
         def take(f: Any, i: int) -> None:
             results[i] = _result(f.result(), keep_going)  # re-raises a worker's error here
             pending.discard(i)
+            if on_result is not None:
+                on_result(i, results[i])
             if on_done is not None:
                 on_done(i)
 
@@ -341,7 +353,8 @@ class DaskExecutor(Executor):
         self.description = f"the Dask cluster at {client.scheduler.address} ({n} workers, {threads} threads)"
 
     def map(self, fn: Callable[..., Any], items: Sequence[tuple[Any, ...]],
-            on_done: Callable[[int], None] | None = None, keep_going: bool = False) -> list[Any]:
+            on_done: Callable[[int], None] | None = None, keep_going: bool = False,
+            on_result: Callable[[int, Any], None] | None = None) -> list[Any]:
         """Run ``fn`` (which the workers import from mcs_replay) on every item on the cluster, in order.
 
         A piece that fails unexpectedly is rerun by Dask (:data:`DASK_RETRIES`); one whose worker died
@@ -351,7 +364,7 @@ class DaskExecutor(Executor):
 
         Parameters
         ----------
-        fn, items, on_done, keep_going
+        fn, items, on_done, keep_going, on_result
             As :meth:`Executor.map`; a :meth:`share` handle in ``items`` arrives as its value.
         """
         from distributed import as_completed
@@ -371,6 +384,8 @@ class DaskExecutor(Executor):
                         continue
                     results[i] = _result(f.result(), keep_going)  # re-raises a worker's error, with its type
                     pending.discard(i)
+                    if on_result is not None:
+                        on_result(i, results[i])
                     if on_done is not None:
                         on_done(i)
             except BaseException:

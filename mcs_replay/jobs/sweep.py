@@ -13,10 +13,19 @@ setpoints are sampled causally on the tick grid; then
   exactly as ``replay`` scores it.
 
 Logs run in parallel over ``jobs`` worker processes, or on a Dask cluster
-(``cluster``: the settings of a log are then also split across the workers,
-and the client ships each log's selected signals, so the workers need not see
-the files); :mod:`mcs_replay.jobs.executor` is the one place that knows how. Either
-way the results are those of a run in this process. The result has one row
+(``cluster``: the settings of a log are then also split across the workers);
+:mod:`mcs_replay.jobs.executor` is the one place that knows how. Either way the
+results are those of a run in this process. The workers read their own logs --
+a path they share with the client, or a URL (:mod:`mcs_replay.io.remote`) -- and
+keep the last logs they sampled, by content (a log split into pieces is read once
+per worker): the client sends paths and options, so its memory and time do not
+grow with the fleet.
+
+**No lost work.** With a results folder (``resume``, or by default
+``TABLE.results`` beside the table while the sweep runs), every piece is written
+to it as it arrives (:mod:`mcs_replay.jobs.results_store`: a Parquet dataset keyed
+by the log's content hash and the setting); what is already there is not
+computed again. The result has one row
 per log × setting × axis, the mean, median and worst over the logs per setting
 and axis, and the best setting per metric.
 
@@ -38,6 +47,7 @@ mean, median and worst are NaN, with the reason in the aggregate's
 
 from __future__ import annotations
 
+import collections
 import functools
 import itertools
 import json
@@ -211,6 +221,11 @@ class SweepJob(Sampling):
     """On how many logs (the first ones) the recording overlays responses."""
     step_detection: StepDetection = DEFAULT_DETECTION
     """What counts as a step of a setpoint (``--steps``), for the step metrics."""
+    resume: Path | None = None
+    """``--resume DIR``: the results dataset (:mod:`~mcs_replay.jobs.results_store`): the pieces in it are
+    taken, not computed, and every new one is added as it arrives; the folder is kept. None: the pieces
+    stream into ``TABLE.results`` beside the table (or the first output), removed once the outputs are
+    written -- an interrupted run leaves it, to resume from."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -279,29 +294,31 @@ class _Task:
     """What a worker needs for one log and some of its settings (all picklable: the plant travels by name)."""
 
     index: int
-    log: Path
-    job: SweepJob
+    log: Path | str  # a URL stays a string (mcs_replay.io.remote)
+    job: SweepJob  # without its logs: a piece's size does not grow with the fleet
     settings: tuple[Setting, ...]
     gains: dict[str, float]
     plant_params: Any
     checked: bool  # the settings were already checked at this log's tick period
+    log_key: str | None = None  # the log's content hash, when the client has it (the results dataset)
+    job_key: str = ""  # the job's fingerprint: with log_key, the key of the worker's sampled-log cache
 
 
 def _plant_axes(plant: Any, setpoint_mode: str) -> tuple[str, ...]:
     return plant.resolve_mode(setpoint_mode)[1]
 
 
-def _read(job: SweepJob, log: Path) -> Any:
-    from ..io.readers import read_signals
-
-    return read_signals(log, [*job.setpoints, *job.measured], job.read)
-
-
-def _sample(job: SweepJob, log: Path, plant: Any, data: Any = None, *,
+def _sample(job: SweepJob, log: Path | str, plant: Any, data: Any = None, *,
             to_model_frame: bool = True) -> tuple[SampledLog, Frame | None, str]:
-    """The log held on its grid, with a plant in the model's frame (``to_model_frame``), its frame and why."""
-    sampled = sample_log(log, job.setpoints, job.measured, read=job.read, window=job.window, plant=plant,
-                         setpoint_mode=job.setpoint_mode, signals=data)
+    """The log held on its grid, with a plant in the model's frame (``to_model_frame``), its frame and why.
+
+    ``log`` may be a URL (read through a local copy, :func:`mcs_replay.io.remote.local_copy`)."""
+    from ..io.remote import as_location, local_copy
+
+    log = as_location(log)
+    with local_copy(log) as local:
+        sampled = sample_log(local, job.setpoints, job.measured, read=job.read, window=job.window, plant=plant,
+                             setpoint_mode=job.setpoint_mode, signals=data)
     for note in sampled.log.notes:
         warnings.warn(McsReplayWarning(f"{log}: {note}"), stacklevel=2)
     if plant is None:
@@ -419,7 +436,8 @@ def sweep_log(task: _Task, signals: Any = None) -> tuple[list[dict[str, Any]], d
     task : _Task
         The log, the job, the settings and the gains.
     signals : LogSignals, optional
-        The log's selected signals (read by the client); None: read them from ``task.log`` here.
+        The log's selected signals, already read; None (what a sweep sends): read them from ``task.log``
+        here, a path or a URL (or take them from this process's cache of the logs it sampled last).
 
     Returns
     -------
@@ -436,7 +454,7 @@ def sweep_log(task: _Task, signals: Any = None) -> tuple[list[dict[str, Any]], d
         warnings.simplefilter("always", McsReplayWarning)
         job = task.job
         plant = get_plant(job.plant) if job.plant else None
-        sampled, frame, frame_reason = _sample(job, task.log, plant, signals)
+        sampled, frame, frame_reason = _sampled(task, plant, signals)
         h0 = sampled.grid.h0
         if not task.checked:
             check_settings(task.settings, h0, [parse_grid_spec(t) if plant is None else
@@ -450,6 +468,52 @@ def sweep_log(task: _Task, signals: Any = None) -> tuple[list[dict[str, Any]], d
             "n_ticks": len(sampled.grid), "frame": frame.value if frame is not None else "",
             "frame_reason": frame_reason}
     return rows, info, notes
+
+
+_SAMPLED_CACHE = 2
+"""How many sampled logs a worker keeps (by content, :func:`_sampled`): the pieces of one log that reach it
+one after the other read it once."""
+
+_sampled_logs: collections.OrderedDict[Any, tuple[Any, list[str]]] = collections.OrderedDict()
+
+
+def _cache_key(task: _Task) -> Any:
+    """What identifies a log's sampled signals in this process: its content and the job; None: unknown."""
+    if task.log_key is not None:
+        return (task.log_key, task.job_key)
+    from ..io.remote import is_url
+
+    if is_url(task.log) or not task.job_key:
+        return None
+    try:
+        st = os.stat(task.log)
+    except OSError:
+        return None
+    return (str(task.log), st.st_size, st.st_mtime_ns, task.job_key)
+
+
+def _sampled(task: _Task, plant: Any, signals: Any) -> tuple[SampledLog, Frame | None, str]:
+    """:func:`_sample` of the task's log, through this process's cache of the last :data:`_SAMPLED_CACHE` logs.
+
+    A log taken from the cache tells the warnings its reading told again."""
+    key = _cache_key(task) if signals is None else None
+    if key is not None and key in _sampled_logs:
+        _sampled_logs.move_to_end(key)
+        value, notes = _sampled_logs[key]
+        for note in notes:
+            warnings.warn(McsReplayWarning(note), stacklevel=2)
+        return value
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", McsReplayWarning)
+        value = _sample(task.job, task.log, plant, signals)
+    notes = [str(w.message) for w in caught if issubclass(w.category, McsReplayWarning)]
+    for w in caught:
+        warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    if key is not None:
+        _sampled_logs[key] = (value, notes)
+        while len(_sampled_logs) > _SAMPLED_CACHE:
+            _sampled_logs.popitem(last=False)
+    return value
 
 
 def _initial(sampled: SampledLog, axis: str) -> float:
@@ -875,51 +939,119 @@ _MIN_CHUNK = 16
 
 
 def _tasks(job: SweepJob, settings: tuple[Setting, ...], gains: dict[str, float], params: Any, checked: bool,
-           executor: Any, progress: Progress, failed: dict[int, McsReplayError]) -> list[tuple[_Task, Any]]:
-    """The pieces of work: one per log locally; on a cluster with the log's signals, its settings split."""
+           executor: Any, todo: Sequence[Sequence[int]], log_keys: Sequence[str | None],
+           job_key: str) -> tuple[list[tuple[_Task]], list[list[int]]]:
+    """The pieces of work and the settings (indices) each computes: per log its settings in ``todo``, one
+    piece locally, split across the workers on a cluster. A piece holds the log's path or URL and the job
+    without its list of logs: the workers read the logs."""
+    from ..io.remote import as_location
     from .executor import DaskExecutor
 
-    if not isinstance(executor, DaskExecutor):
-        return [(_Task(i, Path(p), job, settings, gains, params, checked), None)
-                for i, p in enumerate(job.logs)]
-    pieces = max(1, min(math.ceil(2 * executor.workers / len(job.logs)), len(settings) // _MIN_CHUNK))
-    bounds = np.linspace(0, len(settings), pieces + 1).round().astype(int)
-    tasks = []
+    lean = replace(job, logs=[])
+    pieces = 1
+    if isinstance(executor, DaskExecutor):
+        busy = sum(1 for t in todo if t) or 1
+        pieces = max(1, min(math.ceil(2 * executor.workers / busy), len(settings) // _MIN_CHUNK))
+    tasks: list[tuple[_Task]] = []
+    covers: list[list[int]] = []
     for i, p in enumerate(job.logs):
-        progress.stage(f"reading {p}")
-        try:
-            data = executor.share(_read(job, Path(p)))
-        except McsReplayError as e:
-            if not job.keep_going:
-                raise
-            failed[i] = e.at(source=str(p))
+        wanted = list(todo[i])
+        if not wanted:
             continue
-        tasks += [(_Task(i, Path(p), job, settings[a:b], gains, params, checked), data)
-                  for a, b in itertools.pairwise(bounds) if b > a]
-    return tasks
+        bounds = np.linspace(0, len(wanted), min(pieces, len(wanted)) + 1).round().astype(int)
+        for a, b in itertools.pairwise(bounds):
+            if b > a:
+                part = wanted[a:b]
+                tasks.append((_Task(i, as_location(p), lean, tuple(settings[k] for k in part), gains, params,
+                                    checked, log_keys[i], job_key),))
+                covers.append(part)
+    return tasks, covers
 
 
-def _evaluate(tasks: Sequence[tuple[_Task, Any]], executor: Any, n_logs: int,
-              on_done: Callable[[int], None], failed: dict[int, McsReplayError],
-              keep_going: bool) -> list[Any]:
-    """Every task's result, merged per log in the logs' order (rows in setting order, notes in task order);
-    None for a log in ``failed`` (``keep_going``: its pieces' errors are put there)."""
+def _evaluate(tasks: Sequence[tuple[_Task]], covers: Sequence[Sequence[int]], executor: Any, n_logs: int,
+              on_done: Callable[[int], None], failed: dict[int, McsReplayError], keep_going: bool,
+              store: Any = None, stored: Sequence[dict[int, Any]] = ()) -> list[Any]:
+    """Every log's result, its rows in setting order (computed, or ``stored[log]``: setting index ->
+    :class:`~mcs_replay.jobs.results_store.StoredSetting`), notes in setting order; None for a log in
+    ``failed`` (``keep_going``: its pieces' errors are put there). Each piece's result is written to
+    ``store`` as it arrives (the ``stored`` stage of :mod:`mcs_replay._hooks` follows each)."""
+    from .._hooks import at_stage
     from .executor import PieceFailed
 
-    results = executor.map(sweep_log, tasks, lambda i: on_done(len(tasks[i][0].settings)),
-                           keep_going=keep_going)
-    failed.update({t.index: r.error.at(source=str(t.log)) for (t, _), r in zip(tasks, results, strict=True)
+    def arrived(k: int, result: Any) -> None:
+        t = tasks[k][0]
+        if store is None or isinstance(result, PieceFailed) or t.log_key is None:
+            return
+        rows, info, notes = result
+        store.put(t.log_key, str(t.log), [store.setting_key(s) for s in t.settings], rows, info, notes)
+        at_stage("stored")
+
+    results = executor.map(sweep_log, tasks, lambda k: on_done(len(tasks[k][0].settings)),
+                           keep_going=keep_going, on_result=arrived if store is not None else None)
+    failed.update({t.index: r.error.at(source=str(t.log)) for (t,), r in zip(tasks, results, strict=True)
                    if isinstance(r, PieceFailed) and t.index not in failed})
-    merged: list[Any] = [None] * n_logs
-    for (t, _), result in zip(tasks, results, strict=True):
+    per_log: list[dict[int, tuple[list[dict[str, Any]], dict[str, Any], list[str]]]] = [
+        {k: (v.rows, v.info, v.notes) for k, v in (stored[i] if stored else {}).items()} for i in range(n_logs)]
+    for (t,), part, result in zip(tasks, covers, results, strict=True):
         if t.index in failed:
             continue
         rows, info, notes = result
-        if merged[t.index] is None:
-            merged[t.index] = ([], info, [])
-        merged[t.index][0].extend(rows)
-        merged[t.index][2].extend(n for n in notes if n not in merged[t.index][2])
+        per, rest = divmod(len(rows), len(part))
+        assert not rest, "a piece's rows split evenly over its settings"
+        for j, k in enumerate(part):
+            per_log[t.index][k] = (rows[j * per:(j + 1) * per], info, notes)
+    merged: list[Any] = [None] * n_logs
+    for i, pieces in enumerate(per_log):
+        if i in failed or not pieces:
+            continue
+        rows, notes = [], []
+        for k in sorted(pieces):
+            r, _, n = pieces[k]
+            rows.extend(r)
+            notes.extend(x for x in n if x not in notes)
+        merged[i] = (rows, pieces[min(pieces)][1], notes)
     return merged
+
+
+def _fingerprint(job: SweepJob, gains: dict[str, float], params: Any) -> str:
+    """Everything of the job but its logs that changes a setting's numbers, as text (the results keys).
+
+    The job's fields that only say where the work runs or what is written are left out; every other one
+    is in (a field added later is in by default), with the plant parameters' file by its content and this
+    version of mcs-replay."""
+    import hashlib
+
+    from .. import __version__
+
+    lean = replace(job, logs=[], jobs=1, cluster=None, keep_going=False, table=None, summary=None, rrd=None,
+                   plot=None, overlays=0, overlay_logs=0, metric=None, pareto=None, resume=None)
+    text = f"mcs-replay {__version__}\0{lean!r}\0{gains!r}\0{params!r}"
+    if job.plant_params is not None:
+        try:
+            text += "\0" + hashlib.sha256(Path(job.plant_params).read_bytes()).hexdigest()
+        except OSError:
+            pass
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _content_key(log: Path | str) -> str | None:
+    """The log's content hash; None if it cannot be read (its piece then fails as any unreadable log does)."""
+    from ..io.remote import content_key
+
+    try:
+        return content_key(log)
+    except McsReplayError:
+        return None
+
+
+def _results_folder(job: SweepJob) -> tuple[Path | None, bool]:
+    """The results dataset's folder and whether it is the user's (``resume``: kept) or the run's own."""
+    if job.resume is not None:
+        return Path(job.resume), True
+    first = next((p for p in (job.table, job.summary, job.rrd, job.plot) if p is not None), None)
+    if first is None:
+        return None, False
+    return Path(first).with_name(Path(first).name + ".results"), False
 
 
 def _emit(notes: Sequence[str], seen: set[str]) -> None:
@@ -1005,20 +1137,51 @@ def run_sweep_job(job: SweepJob, progress: Progress | None = None) -> SweepRepor
             plant.gains(run)  # an unknown gain or a bad value fails here, naming the run
     from .executor import make_executor
 
-    with make_executor(workers, job.cluster) as executor:
+    folder, kept = _results_folder(job)
+    store, stored, todo, log_keys = None, [{} for _ in job.logs], [range(len(settings)) for _ in job.logs], \
+        [None] * len(job.logs)
+    job_key = _fingerprint(job, gains, params)
+    if folder is not None:
+        from ..io.remote import as_location
+        from .results_store import ResultsStore
+
+        store = ResultsStore(folder, job_key)
+        progress.stage("hashing the logs")
+        log_keys = [_content_key(as_location(p)) for p in job.logs]
+        setting_keys = [store.setting_key(s) for s in settings]
+        found = store.load({k for k in log_keys if k is not None}, set(setting_keys)) if kept else {}
+        stored = [{k: v.at(str(as_location(p))) for k, sk in enumerate(setting_keys)
+                   if (v := found.get((log_keys[i], sk))) is not None} for i, p in enumerate(job.logs)]
+        todo = [[k for k in range(len(settings)) if k not in stored[i]] for i in range(len(job.logs))]
+        if kept:
+            have = sum(len(d) for d in stored)
+            progress.info(f"resuming from {folder}: {have} of {len(settings) * len(job.logs)} log × setting "
+                          f"results there, {len(settings) * len(job.logs) - have} to compute")
+    n_todo = sum(len(t) for t in todo)
+    with make_executor(workers if n_todo else 1, job.cluster if n_todo else None) as executor:
         progress.info(f"{len(settings)} setting{'s' if len(settings) > 1 else ''} × {len(job.logs)} "
                       f"log{'s' if len(job.logs) > 1 else ''}"
                       + (f", {plant.name} closed loop" if plant is not None else ", open loop")
                       + (f", {executor.description}" if executor.workers > 1 or job.cluster else ""))
         failed: dict[int, McsReplayError] = {}
-        tasks = _tasks(job, settings, gains, params, checked, executor, progress, failed)
+        tasks, covers = _tasks(job, settings, gains, params, checked, executor, todo, log_keys, job_key)
         progress.stage("evaluating")
         start = getattr(progress, "start", None)
         advance = getattr(progress, "advance", None)
         if start is not None:
-            start(len(settings) * len(job.logs))
-        results = _evaluate(tasks, executor, len(job.logs),
-                            lambda n: advance(n) if advance is not None else None, failed, job.keep_going)
+            start(n_todo)
+        try:
+            results = _evaluate(tasks, covers, executor, len(job.logs),
+                                lambda n: advance(n) if advance is not None else None, failed, job.keep_going,
+                                store, stored)
+        except BaseException:
+            if store is not None and store.written:
+                warnings.warn(McsReplayWarning(
+                    f"{store.written} finished piece{'s' if store.written != 1 else ''} of this run kept in "
+                    f"{folder}: rerun with --resume {folder} to compute only the rest"), stacklevel=2)
+            raise
+        finally:
+            _sampled_logs.clear()  # this process's cache (inline: the client's)
     if len(failed) == len(job.logs):
         raise failed[min(failed)]
     skipped = [(str(job.logs[i]), str(e)) for i, e in sorted(failed.items())]
@@ -1067,6 +1230,8 @@ def run_sweep_job(job: SweepJob, progress: Progress | None = None) -> SweepRepor
         _write_plot(job.plot, report)
         written.append(job.plot)
         progress.info(f"wrote {job.plot}")
+    if store is not None and not kept:
+        store.remove()  # the run's own: every output is written (the user's --resume folder is kept)
     return report
 
 
