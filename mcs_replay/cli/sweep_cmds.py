@@ -123,10 +123,9 @@ def sweep(
     Example: mcs-replay sweep samples/helicopter_telemetry.csv -s setpoint -m angle -f mcs:ratio=0.01:0.5:50
     """
     from ..frames import parse_frame
+    from ..io.remote import as_location, is_url
     from ..jobs.sweep import SweepJob, parse_pareto, run_sweep_job
     from ..sim import parse_noise
-
-    from ..io.remote import as_location, is_url
 
     logs = [as_location(p) for p in logs]  # type: ignore[misc]  # a URL stays a URL
     n_settings = _grid_size(grids)
@@ -141,7 +140,8 @@ def sweep(
         gains=gains, compare=compare_mode(compare),
         noise=parse_noise(noise, seed), plant_params=plant_params, read=read, window=window, metric=metric,
         pareto=parse_pareto(pareto, plant is not None) if pareto else None,
-        jobs=jobs, cluster=cluster, keep_going=keep_going, resume=resume, table=table, summary=summary, rrd=rrd, plot=plot,
+        jobs=jobs, cluster=cluster, keep_going=keep_going, resume=resume, table=table, summary=summary,
+        rrd=rrd, plot=plot,
         step_detection=step_detection(steps))
     bar = ProgressBar(quiet, unit="log × setting")
     try:

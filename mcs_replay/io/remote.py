@@ -33,7 +33,8 @@ CHUNK_BYTES = 1 << 20
 
 _URL = re.compile(r"^(?P<scheme>[a-zA-Z][a-zA-Z0-9+.-]+)://\S")
 _FOLDED = re.compile(r"^(?P<scheme>[a-zA-Z][a-zA-Z0-9+.-]+):/(?P<rest>[^/]\S*)$")
-_SCHEMES = ("http", "https", "s3", "s3a", "gs", "gcs", "az", "abfs", "abfss", "ftp", "sftp", "hdfs", "webhdfs")
+_SCHEMES = ("http", "https", "s3", "s3a", "gs", "gcs", "az", "abfs", "abfss", "ftp", "sftp", "hdfs",
+            "webhdfs")
 """The schemes :func:`as_location` unfolds (``C:/x`` stays a path)."""
 
 
@@ -84,7 +85,7 @@ def _opened(url: str) -> Iterator[object]:
         import urllib.request
 
         try:
-            with urllib.request.urlopen(url, timeout=60) as response:  # noqa: S310 - the scheme is checked
+            with urllib.request.urlopen(url, timeout=60) as response:
                 yield response
         except urllib.error.HTTPError as e:
             raise InputError(f"cannot read the log: HTTP {e.code} {e.reason}", source=url) from None
@@ -101,7 +102,8 @@ def _opened(url: str) -> Iterator[object]:
         with fsspec.open(url, "rb") as f:
             yield f
     except ImportError as e:
-        raise InputError(f"reading {scheme}:// logs needs fsspec's {scheme} backend ({e})", source=url) from None
+        raise InputError(f"reading {scheme}:// logs needs fsspec's {scheme} backend ({e})",
+                         source=url) from None
     except (OSError, ValueError) as e:
         raise InputError(f"cannot read the log: {type(e).__name__}: {e}", source=url) from None
 
@@ -181,7 +183,8 @@ def content_key(location: str | Path) -> str:
         if path.is_dir():
             for file in sorted(p for p in path.rglob("*") if p.is_file()):
                 rel = file.relative_to(path).as_posix().encode()
-                digest.update(len(rel).to_bytes(8, "little") + rel + os.stat(file).st_size.to_bytes(8, "little"))
+                size = os.stat(file).st_size
+                digest.update(len(rel).to_bytes(8, "little") + rel + size.to_bytes(8, "little"))
                 with open(file, "rb") as f:
                     feed(f)
         else:

@@ -317,8 +317,8 @@ def _sample(job: SweepJob, log: Path | str, plant: Any, data: Any = None, *,
 
     log = as_location(log)
     with local_copy(log) as local:
-        sampled = sample_log(local, job.setpoints, job.measured, read=job.read, window=job.window, plant=plant,
-                             setpoint_mode=job.setpoint_mode, signals=data)
+        sampled = sample_log(local, job.setpoints, job.measured, read=job.read, window=job.window,
+                             plant=plant, setpoint_mode=job.setpoint_mode, signals=data)
     for note in sampled.log.notes:
         warnings.warn(McsReplayWarning(f"{log}: {note}"), stacklevel=2)
     if plant is None:
@@ -493,7 +493,8 @@ def _cache_key(task: _Task) -> Any:
 
 
 def _sampled(task: _Task, plant: Any, signals: Any) -> tuple[SampledLog, Frame | None, str]:
-    """:func:`_sample` of the task's log, through this process's cache of the last :data:`_SAMPLED_CACHE` logs.
+    """:func:`_sample` of the task's log, through this process's cache of its last sampled logs
+    (:data:`_SAMPLED_CACHE`).
 
     A log taken from the cache tells the warnings its reading told again."""
     key = _cache_key(task) if signals is None else None
@@ -991,7 +992,8 @@ def _evaluate(tasks: Sequence[tuple[_Task]], covers: Sequence[Sequence[int]], ex
     failed.update({t.index: r.error.at(source=str(t.log)) for (t,), r in zip(tasks, results, strict=True)
                    if isinstance(r, PieceFailed) and t.index not in failed})
     per_log: list[dict[int, tuple[list[dict[str, Any]], dict[str, Any], list[str]]]] = [
-        {k: (v.rows, v.info, v.notes) for k, v in (stored[i] if stored else {}).items()} for i in range(n_logs)]
+        {k: (v.rows, v.info, v.notes) for k, v in (stored[i] if stored else {}).items()}
+        for i in range(n_logs)]
     for (t,), part, result in zip(tasks, covers, results, strict=True):
         if t.index in failed:
             continue
