@@ -1018,14 +1018,15 @@ def _evaluate(tasks: Sequence[tuple[_Task]], covers: Sequence[Sequence[int]], ex
 def _fingerprint(job: SweepJob, gains: dict[str, float], params: Any) -> str:
     """Everything of the job but its logs that changes a setting's numbers, as text (the results keys).
 
-    The job's fields that only say where the work runs or what is written are left out; every other one
+    The job's fields that only say where the work runs or what is written are left out, and its grids (each
+    setting is keyed by itself, :meth:`~.results_store.ResultsStore.setting_key`); every other one
     is in (a field added later is in by default), with the plant parameters' file by its content and this
     version of mcs-replay."""
     import hashlib
 
     from .. import __version__
 
-    lean = replace(job, logs=[], jobs=1, cluster=None, keep_going=False, table=None, summary=None, rrd=None,
+    lean = replace(job, logs=[], grids=[], jobs=1, cluster=None, keep_going=False, table=None, summary=None, rrd=None,
                    plot=None, overlays=0, overlay_logs=0, metric=None, pareto=None, resume=None)
     text = f"mcs-replay {__version__}\0{lean!r}\0{gains!r}\0{params!r}"
     if job.plant_params is not None:
