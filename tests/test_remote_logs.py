@@ -76,12 +76,12 @@ def test_the_content_key_is_the_same_over_http_and_on_disk(served):
 def test_a_sweep_of_http_logs_gives_the_table_of_the_files(capsys, tmp_path, served, where):
     _, base = served
     urls = [f"{base}/{p.name}" for p in ULOGS]
-    code, out_local, err = cli(capsys, "sweep", *map(str, ULOGS), *SWEEP, *where,
-                               "--table", str(tmp_path / "local.csv"))
+    local = [str(p) for p in ULOGS]
+    code, _, err = cli(capsys, "sweep", *local, *SWEEP, *where, "--table", str(tmp_path / "local.csv"))
     assert code == 0, err
-    code, out_url, err = cli(capsys, "sweep", *urls, *SWEEP, *where, "--table", str(tmp_path / "url.csv"))
+    code, _, err = cli(capsys, "sweep", *urls, *SWEEP, *where, "--table", str(tmp_path / "url.csv"))
     assert code == 0, err
-    _same_but_log(tmp_path / "local.csv", tmp_path / "url.csv", {str(p): u for p, u in zip(ULOGS, urls)})
+    _same_but_log(tmp_path / "local.csv", tmp_path / "url.csv", dict(zip(local, urls, strict=True)))
 
 
 def test_a_missing_url_is_one_line_naming_it(capsys, served):
@@ -96,7 +96,8 @@ def test_on_a_cluster_the_workers_read_the_logs_not_the_client(capsys, tmp_path,
     _, base = served
     urls = [f"{base}/{ULOGS[0].name}"]
     logs = [str(ULOGS[1])]
-    code, _, err = cli(capsys, "sweep", *urls, *logs, *SWEEP, "--jobs", "1", "--table", str(tmp_path / "calm.csv"))
+    code, _, err = cli(capsys, "sweep", *urls, *logs, *SWEEP, "--jobs", "1",
+                       "--table", str(tmp_path / "calm.csv"))
     assert code == 0, err
 
     def refuse(*args, **kwargs):

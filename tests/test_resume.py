@@ -71,7 +71,7 @@ def test_a_client_killed_mid_sweep_resumes_computing_only_the_missing_pieces(cap
     code, out_calm, err = cli(capsys, "sweep", *logs, *SWEEP, *GRID, "--jobs", "1",
                               "--table", str(tmp_path / "calm.csv"))
     assert code == 0, err
-    assert not (tmp_path / "calm.csv.results").exists()  # the run's own dataset goes once the table is written
+    assert not (tmp_path / "calm.csv.results").exists()  # the run's own dataset goes once the table is in
     counted.clear()
 
     table = tmp_path / "t.csv"
@@ -80,7 +80,8 @@ def test_a_client_killed_mid_sweep_resumes_computing_only_the_missing_pieces(cap
     proc = subprocess.run([sys.executable, "-m", "mcs_replay", "sweep", *logs, *SWEEP, *GRID, "--jobs", "1",
                            "--table", str(table)], env=env, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 128 + 15, proc.stderr
-    assert proc.stderr.splitlines()[-1] == "mcs-replay: interrupted by SIGTERM; unfinished outputs were not written"
+    last = proc.stderr.splitlines()[-1]
+    assert last == "mcs-replay: interrupted by SIGTERM; unfinished outputs were not written"
     assert f"2 finished pieces of this run kept in {folder}: rerun with --resume {folder}" in proc.stderr
     assert not table.exists()
     pairs, records, contents = _stored(folder)
@@ -100,8 +101,8 @@ def test_a_client_killed_mid_sweep_resumes_computing_only_the_missing_pieces(cap
     assert records == len(pairs) == 3 * N_SETTINGS
 
     counted.clear()  # everything is there now: nothing is computed, no log is read
-    code, out, err = cli(capsys, "sweep", *logs, *SWEEP, *GRID, "--jobs", "1", "--table", str(tmp_path / "again.csv"),
-                         "--resume", str(folder))
+    code, out, err = cli(capsys, "sweep", *logs, *SWEEP, *GRID, "--jobs", "1",
+                         "--table", str(tmp_path / "again.csv"), "--resume", str(folder))
     assert code == 0, err
     assert counted == []
     assert (tmp_path / "again.csv").read_bytes() == (tmp_path / "calm.csv").read_bytes()
@@ -115,8 +116,8 @@ def test_a_grid_extended_later_computes_only_the_new_settings(capsys, tmp_path, 
     assert code == 0, err
     assert sum(counted) == 2 * 8
     counted.clear()
-    code, out, err = cli(capsys, "sweep", *logs, *SWEEP, *GRID, "--jobs", "1", "--table", str(tmp_path / "r.csv"),
-                         "--resume", str(folder))
+    code, out, err = cli(capsys, "sweep", *logs, *SWEEP, *GRID, "--jobs", "1",
+                         "--table", str(tmp_path / "r.csv"), "--resume", str(folder))
     assert code == 0, err
     assert sum(counted) == 2 * 2  # only fd's two settings, on each log
     code, out_calm, err = cli(capsys, "sweep", *logs, *SWEEP, *GRID, "--jobs", "1",
@@ -143,8 +144,8 @@ def test_resume_with_worker_processes_gives_the_same_table(capsys, tmp_path):
     folder = tmp_path / "results"
     code, _, err = cli(capsys, "sweep", *logs[:2], *SWEEP, *GRID, "--jobs", "2", "--resume", str(folder))
     assert code == 0, err
-    code, out, err = cli(capsys, "sweep", *logs, *SWEEP, *GRID, "--jobs", "2", "--table", str(tmp_path / "r.csv"),
-                         "--resume", str(folder))
+    code, out, err = cli(capsys, "sweep", *logs, *SWEEP, *GRID, "--jobs", "2",
+                         "--table", str(tmp_path / "r.csv"), "--resume", str(folder))
     assert code == 0, err
     code, out_calm, err = cli(capsys, "sweep", *logs, *SWEEP, *GRID, "--jobs", "2",
                               "--table", str(tmp_path / "calm.csv"))

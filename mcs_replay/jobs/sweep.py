@@ -1026,8 +1026,8 @@ def _fingerprint(job: SweepJob, gains: dict[str, float], params: Any) -> str:
 
     from .. import __version__
 
-    lean = replace(job, logs=[], grids=[], jobs=1, cluster=None, keep_going=False, table=None, summary=None, rrd=None,
-                   plot=None, overlays=0, overlay_logs=0, metric=None, pareto=None, resume=None)
+    lean = replace(job, logs=[], grids=[], jobs=1, cluster=None, keep_going=False, table=None, summary=None,
+                   rrd=None, plot=None, overlays=0, overlay_logs=0, metric=None, pareto=None, resume=None)
     text = f"mcs-replay {__version__}\0{lean!r}\0{gains!r}\0{params!r}"
     if job.plant_params is not None:
         try:
