@@ -44,6 +44,7 @@ __all__ = [
     "CONNECT_TIMEOUT_S",
     "CRASH_HOOK",
     "DASK_RETRIES",
+    "IN_FLIGHT_PER_THREAD",
     "POOL_RESTARTS",
     "WORKER_MALLOC_ENV",
     "DaskExecutor",
@@ -67,6 +68,11 @@ A piece whose worker died is rerun by the scheduler itself (up to its
 ``distributed.scheduler.allowed-failures``, 3 by default); an error of the input (a
 :class:`~mcs_replay.exceptions.McsReplayError`) is not retried: it would fail the same way again. Pieces
 whose shared data went with a worker are rerun as often, after the data is sent again."""
+
+IN_FLIGHT_PER_THREAD = 4
+"""How many pieces per worker thread a Dask map keeps submitted at once; the next goes out as one comes
+back. The client and the scheduler hold a window of pieces, not the whole map: their memory does not grow
+with the number of pieces (a sweep's fleet)."""
 
 POOL_RESTARTS = 2
 """How many times a ``--jobs`` pool whose worker process died (killed, out of memory) is restarted, its
@@ -360,7 +366,8 @@ class DaskExecutor(Executor):
         A piece that fails unexpectedly is rerun by Dask (:data:`DASK_RETRIES`); one whose worker died
         by the scheduler. Pieces cancelled because a shared value was lost with its worker (scattered data
         cannot be recomputed; Dask keeps one replica of it once the pieces are placed) are run again, up to
-        :data:`DASK_RETRIES` times, after the value is sent again.
+        :data:`DASK_RETRIES` times, after the value is sent again. At most :data:`IN_FLIGHT_PER_THREAD`
+        pieces per worker thread are submitted at a time.
 
         Parameters
         ----------
@@ -372,17 +379,35 @@ class DaskExecutor(Executor):
         results: list[Any] = [None] * len(items)
         pending = set(range(len(items)))
         rounds = 0
+        window = max(2, IN_FLIGHT_PER_THREAD * self.workers)
         while True:
-            futures = {self.client.submit(_run_piece, fn, i, self._current(items[i]), pure=False,
-                                          retries=DASK_RETRIES): i for i in sorted(pending)}
+            queue = iter(sorted(pending))
+            futures: dict[Any, int] = {}  # the pieces in flight
+
+            def submit_next(ac: Any = None) -> Any:
+                i = next(queue, None)  # noqa: B023 - this round's queue
+                if i is None:
+                    return None
+                f = self.client.submit(_run_piece, fn, i, self._current(items[i]), pure=False,
+                                       retries=DASK_RETRIES)
+                futures[f] = i  # noqa: B023
+                if ac is not None:
+                    ac.add(f)
+                return f
+
+            first = [f for f in (submit_next() for _ in range(window)) if f is not None]
             lost = []
             try:
-                for f in as_completed(futures, loop=self.client.loop):
-                    i = futures[f]
+                done = as_completed(first, loop=self.client.loop)
+                for f in done:
+                    i = futures.pop(f)
+                    submit_next(done)  # the next piece goes out before this one's result is handled
                     if f.status == "cancelled":  # its shared data went with a worker
                         lost.append(i)
                         continue
-                    results[i] = _result(f.result(), keep_going)  # re-raises a worker's error, with its type
+                    value = f.result()
+                    del f  # the result's last reference on the cluster goes: the worker frees it
+                    results[i] = _result(value, keep_going)  # re-raises a worker's error, with its type
                     pending.discard(i)
                     if on_result is not None:
                         on_result(i, results[i])
