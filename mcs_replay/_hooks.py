@@ -15,7 +15,8 @@ stage is reached, from 1) makes the process send itself SIGNAME when it reaches 
 nothing. The stages: ``import`` (the CLI's modules are being imported), ``read`` (the log is about to be
 read), ``work`` (about to run the generators or the plant), ``write`` (an output is written into its
 temporary file, not yet renamed), ``commit`` (after each rename of the final renames), ``done`` (every
-output renamed, the command about to return).
+output renamed, the command about to return), ``stored`` (a sweep wrote a finished piece into its results
+dataset, :mod:`mcs_replay.jobs.results_store`).
 """
 
 from __future__ import annotations

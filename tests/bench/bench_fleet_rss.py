@@ -71,8 +71,8 @@ def _sweep(logs: list[str], address: str, out: Path) -> tuple[float, float, floa
 def main(rounds: int = 2) -> None:
     folder = Path(tempfile.mkdtemp(prefix="bench-fleet-"))
     fleet = _logs(folder, max(SIZES))
-    cluster = subprocess.Popen([sys.executable, "-c", _CLUSTER], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                               text=True)
+    cluster = subprocess.Popen([sys.executable, "-c", _CLUSTER], stdin=subprocess.PIPE,
+                               stdout=subprocess.PIPE, text=True)
     try:
         address = (cluster.stdout.readline() if cluster.stdout else "").strip()
         if not address:
