@@ -10,6 +10,7 @@ import csv
 import functools
 import http.server
 import io
+import os
 import shutil
 import threading
 from pathlib import Path
@@ -17,7 +18,7 @@ from pathlib import Path
 import pytest
 
 import mcs_replay.io.readers as readers
-from mcs_replay.io.remote import as_location, content_key, is_url
+from mcs_replay.io.remote import as_location, content_key, is_url, log_key
 
 from .conftest import SAMPLES, assert_one_line_error
 from .conftest import cli_in_process as cli
@@ -70,6 +71,21 @@ def test_a_url_argument_stays_a_url():
 def test_the_content_key_is_the_same_over_http_and_on_disk(served):
     _, base = served
     assert content_key(f"{base}/{ULOGS[0].name}") == content_key(ULOGS[0])
+
+
+def test_a_url_is_keyed_by_what_its_server_says_of_its_version(served):
+    # the client does not download a remote fleet to key it: the server's Last-Modified and size do
+    root, base = served
+    url = f"{base}/{ULOGS[0].name}"
+    first = log_key(url)
+    assert first == log_key(url) != content_key(ULOGS[0])
+    served_file = root / ULOGS[0].name
+    st = served_file.stat()
+    os.utime(served_file, ns=(st.st_atime_ns, st.st_mtime_ns + 5_000_000_000))  # a new version
+    try:
+        assert log_key(url) != first
+    finally:
+        os.utime(served_file, ns=(st.st_atime_ns, st.st_mtime_ns))
 
 
 @pytest.mark.parametrize("where", [["--jobs", "1"], ["--jobs", "2"]])

@@ -26,7 +26,7 @@ from pathlib import Path, PurePosixPath
 
 from ..exceptions import InputError, McsReplayError
 
-__all__ = ["CHUNK_BYTES", "as_location", "content_key", "is_url", "local_copy"]
+__all__ = ["CHUNK_BYTES", "as_location", "content_key", "is_url", "local_copy", "log_key"]
 
 CHUNK_BYTES = 1 << 20
 """How much of a log is held at once while it is copied or hashed (bytes): memory does not grow with it."""
@@ -193,3 +193,63 @@ def content_key(location: str | Path) -> str:
     except OSError as e:
         raise InputError(f"cannot read the log: {e.strerror or e}", source=str(path)) from None
     return digest.hexdigest()
+
+
+_VERSION_FIELDS = ("etag", "checksum", "md5", "crc32c", "version_id", "versionid", "last-modified",
+                   "lastmodified", "last_modified", "mtime", "updated", "generation")
+"""What of a remote object's metadata says which version of its content it is (with its size)."""
+
+
+def _remote_version(url: str) -> str | None:
+    """The server's word for the version of ``url``'s content (ETag, Last-Modified, ...) and its size; None
+    if it says nothing usable."""
+    scheme = url.split("://", 1)[0].lower()
+    fields: dict[str, str] = {}
+    try:
+        if scheme in ("http", "https"):
+            import urllib.request
+
+            request = urllib.request.Request(url, method="HEAD")  # the scheme is checked
+            with urllib.request.urlopen(request, timeout=60) as response:
+                fields = {k.lower(): v for k, v in response.headers.items()}
+            size = fields.get("content-length")
+        else:
+            import fsspec
+
+            fs, path = fsspec.core.url_to_fs(url)
+            info = fs.info(path)
+            fields = {str(k).lower(): str(v) for k, v in info.items()}
+            size = fields.get("size")
+    except Exception:  # any failure: fall back to the content
+        return None
+    version = [f"{k}={fields[k]}" for k in _VERSION_FIELDS if fields.get(k)]
+    if not version or not size:
+        return None
+    return f"size={size};" + ";".join(version)
+
+
+def log_key(location: str | Path) -> str:
+    """The key of a log's content for a results dataset: :func:`content_key` of a path; of a URL, a digest
+    of the URL and the server's word for its version (ETag or Last-Modified, and the size) when it gives
+    one -- so the client does not download a remote fleet to key it -- else of its content.
+
+    Parameters
+    ----------
+    location : str or Path
+        A path or a URL.
+
+    Returns
+    -------
+    str
+        64 hex digits.
+
+    Raises
+    ------
+    InputError
+        If the log cannot be read (a URL whose server says nothing of its version).
+    """
+    if is_url(location):
+        version = _remote_version(str(location))
+        if version is not None:
+            return hashlib.sha256(f"url\0{location}\0{version}".encode()).hexdigest()
+    return content_key(location)

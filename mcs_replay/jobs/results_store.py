@@ -4,8 +4,9 @@ Shared infrastructure of the jobs (``sweep`` uses it). Every piece of work that 
 some of its settings) is written at once as one file ``part-NNNNNN-XXXXXXXX.parquet`` in the folder
 (written beside, then renamed: a file there is whole), one record per result row, with the columns
 
-- ``log_key``: the SHA-256 of the log's content (:func:`mcs_replay.io.remote.content_key`), so a log
-  moved, renamed or read from a URL is the same log, and an edited one is not;
+- ``log_key``: the SHA-256 of the log's content (:func:`mcs_replay.io.remote.log_key`; of a URL, of what
+  its server says of its version where it does), so a log moved or renamed is the same log, and an
+  edited one is not;
 - ``setting_key``: a digest of the setting and of everything else of the job that changes its numbers
   (selectors, reading, window, plant, gains, noise, steps, mcs-replay's version): the *fingerprint*
   the caller gives;

@@ -1038,11 +1038,12 @@ def _fingerprint(job: SweepJob, gains: dict[str, float], params: Any) -> str:
 
 
 def _content_key(log: Path | str) -> str | None:
-    """The log's content hash; None if it cannot be read (its piece then fails as any unreadable log does)."""
-    from ..io.remote import content_key
+    """The log's content key (:func:`mcs_replay.io.remote.log_key`); None if it cannot be read (its piece then
+    fails as any unreadable log does)."""
+    from ..io.remote import log_key
 
     try:
-        return content_key(log)
+        return log_key(log)
     except McsReplayError:
         return None
 
