@@ -1166,7 +1166,8 @@ def run_sweep_job(job: SweepJob, progress: Progress | None = None) -> SweepRepor
         progress.info(f"{len(settings)} setting{'s' if len(settings) > 1 else ''} × {len(job.logs)} "
                       f"log{'s' if len(job.logs) > 1 else ''}"
                       + (f", {plant.name} closed loop" if plant is not None else ", open loop")
-                      + (f", {executor.description}" if executor.workers > 1 or job.cluster else ""))
+                      + (f", {executor.description}" if executor.workers > 1 or (job.cluster and n_todo)
+                         else ""))
         failed: dict[int, McsReplayError] = {}
         tasks, covers = _tasks(job, settings, gains, params, checked, executor, todo, log_keys, job_key)
         progress.stage("evaluating")
