@@ -308,7 +308,7 @@ def _plant_axes(plant: Any, setpoint_mode: str) -> tuple[str, ...]:
     return plant.resolve_mode(setpoint_mode)[1]
 
 
-def _sample(job: SweepJob, log: Path | str, plant: Any, data: Any = None, *,
+def _sample(job: SweepJob, log: Path | str, plant: Any, data: Any = None, *, params: Any = None,
             to_model_frame: bool = True) -> tuple[SampledLog, Frame | None, str]:
     """The log held on its grid, with a plant in the model's frame (``to_model_frame``), its frame and why.
 
@@ -318,7 +318,7 @@ def _sample(job: SweepJob, log: Path | str, plant: Any, data: Any = None, *,
     log = as_location(log)
     with local_copy(log) as local:
         sampled = sample_log(local, job.setpoints, job.measured, read=job.read, window=job.window,
-                             plant=plant, setpoint_mode=job.setpoint_mode, signals=data)
+                             plant=plant, setpoint_mode=job.setpoint_mode, signals=data, params=params)
     for note in sampled.log.notes:
         warnings.warn(McsReplayWarning(f"{log}: {note}"), stacklevel=2)
     if plant is None:
@@ -506,7 +506,7 @@ def _sampled(task: _Task, plant: Any, signals: Any) -> tuple[SampledLog, Frame |
         return value
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", McsReplayWarning)
-        value = _sample(task.job, task.log, plant, signals)
+        value = _sample(task.job, task.log, plant, signals, params=task.plant_params)
     notes = [str(w.message) for w in caught if issubclass(w.category, McsReplayWarning)]
     for w in caught:
         warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
@@ -1337,7 +1337,7 @@ def _responses(job: SweepJob, log: Path, plant: Any, params: Any, gains: dict[st
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", McsReplayWarning)
-        sampled, frame, _ = _sample(job, log, plant, to_model_frame=False)
+        sampled, frame, _ = _sample(job, log, plant, params=params, to_model_frame=False)
         grid = sampled.grid
         out: dict[str, dict[str, dict[str, np.ndarray]]] = {}
         if plant is None:
