@@ -22,8 +22,9 @@ and shared data lost with its workers is sent again. The workers this module sta
 :data:`WORKER_MALLOC_ENV`. :func:`connect_cluster` fails in one line within its timeout
 against whatever is not a Dask scheduler.
 
-The work travels as data: the callers ship the selected signals, never paths,
-so cluster workers need mcs-replay installed but not the logs.
+What travels is the work's description: ``sweep`` sends each piece's log as a path or URL and its options,
+and the workers read their own logs (:mod:`mcs_replay.io.remote`), so the client's memory and time do not
+grow with the fleet; :meth:`Executor.share` sends data every piece needs once.
 """
 
 from __future__ import annotations
@@ -43,6 +44,7 @@ __all__ = [
     "CONNECT_TIMEOUT_S",
     "CRASH_HOOK",
     "DASK_RETRIES",
+    "IN_FLIGHT_PER_THREAD",
     "POOL_RESTARTS",
     "WORKER_MALLOC_ENV",
     "DaskExecutor",
@@ -66,6 +68,11 @@ A piece whose worker died is rerun by the scheduler itself (up to its
 ``distributed.scheduler.allowed-failures``, 3 by default); an error of the input (a
 :class:`~mcs_replay.exceptions.McsReplayError`) is not retried: it would fail the same way again. Pieces
 whose shared data went with a worker are rerun as often, after the data is sent again."""
+
+IN_FLIGHT_PER_THREAD = 4
+"""How many pieces per worker thread a Dask map keeps submitted at once; the next goes out as one comes
+back. The client and the scheduler hold a window of pieces, not the whole map: their memory does not grow
+with the number of pieces (a sweep's fleet)."""
 
 POOL_RESTARTS = 2
 """How many times a ``--jobs`` pool whose worker process died (killed, out of memory) is restarted, its
@@ -182,7 +189,8 @@ class Executor:
     """Where the work runs, for the user."""
 
     def map(self, fn: Callable[..., Any], items: Sequence[tuple[Any, ...]],
-            on_done: Callable[[int], None] | None = None, keep_going: bool = False) -> list[Any]:
+            on_done: Callable[[int], None] | None = None, keep_going: bool = False,
+            on_result: Callable[[int, Any], None] | None = None) -> list[Any]:
         """Run ``fn(*args)`` for every argument tuple; return the results in order.
 
         Parameters
@@ -197,6 +205,10 @@ class Executor:
             A piece that raises a :class:`~mcs_replay.exceptions.McsReplayError` gives a
             :class:`PieceFailed` in its place, and the others run on; False: the first such error is raised.
             Other errors are always raised.
+        on_result : callable, optional
+            Called with a piece's index and its result (or :class:`PieceFailed`) as soon as it is in, before
+            ``on_done``, in this process: where a caller streams the results away (a sweep's results
+            dataset), so that an interrupted map leaves every piece finished before.
 
         Returns
         -------
@@ -205,7 +217,10 @@ class Executor:
         """
         results = []
         for i, args in enumerate(items):
-            results.append(_result(_run_piece(fn, -1, args), keep_going))
+            value = _run_piece(fn, -1, args)
+            results.append(_result(value, keep_going))
+            if on_result is not None:
+                on_result(i, value)
             if on_done is not None:
                 on_done(i)
         return results
@@ -267,12 +282,13 @@ class ProcessExecutor(Executor):
         self._pool = self._new_pool()
 
     def map(self, fn: Callable[..., Any], items: Sequence[tuple[Any, ...]],
-            on_done: Callable[[int], None] | None = None, keep_going: bool = False) -> list[Any]:
+            on_done: Callable[[int], None] | None = None, keep_going: bool = False,
+            on_result: Callable[[int, Any], None] | None = None) -> list[Any]:
         """Run ``fn`` on every item in the pool, results in order; a worker's error is raised here.
 
         Parameters
         ----------
-        fn, items, on_done, keep_going
+        fn, items, on_done, keep_going, on_result
             As :meth:`Executor.map`.
         """
         from concurrent.futures import as_completed
@@ -285,6 +301,8 @@ class ProcessExecutor(Executor):
         def take(f: Any, i: int) -> None:
             results[i] = _result(f.result(), keep_going)  # re-raises a worker's error here
             pending.discard(i)
+            if on_result is not None:
+                on_result(i, results[i])
             if on_done is not None:
                 on_done(i)
 
@@ -341,17 +359,19 @@ class DaskExecutor(Executor):
         self.description = f"the Dask cluster at {client.scheduler.address} ({n} workers, {threads} threads)"
 
     def map(self, fn: Callable[..., Any], items: Sequence[tuple[Any, ...]],
-            on_done: Callable[[int], None] | None = None, keep_going: bool = False) -> list[Any]:
+            on_done: Callable[[int], None] | None = None, keep_going: bool = False,
+            on_result: Callable[[int, Any], None] | None = None) -> list[Any]:
         """Run ``fn`` (which the workers import from mcs_replay) on every item on the cluster, in order.
 
         A piece that fails unexpectedly is rerun by Dask (:data:`DASK_RETRIES`); one whose worker died
         by the scheduler. Pieces cancelled because a shared value was lost with its worker (scattered data
         cannot be recomputed; Dask keeps one replica of it once the pieces are placed) are run again, up to
-        :data:`DASK_RETRIES` times, after the value is sent again.
+        :data:`DASK_RETRIES` times, after the value is sent again. At most :data:`IN_FLIGHT_PER_THREAD`
+        pieces per worker thread are submitted at a time.
 
         Parameters
         ----------
-        fn, items, on_done, keep_going
+        fn, items, on_done, keep_going, on_result
             As :meth:`Executor.map`; a :meth:`share` handle in ``items`` arrives as its value.
         """
         from distributed import as_completed
@@ -359,18 +379,38 @@ class DaskExecutor(Executor):
         results: list[Any] = [None] * len(items)
         pending = set(range(len(items)))
         rounds = 0
+        window = max(2, IN_FLIGHT_PER_THREAD * self.workers)
         while True:
-            futures = {self.client.submit(_run_piece, fn, i, self._current(items[i]), pure=False,
-                                          retries=DASK_RETRIES): i for i in sorted(pending)}
+            queue = iter(sorted(pending))
+            futures: dict[Any, int] = {}  # the pieces in flight
+
+            def submit_next(ac: Any = None) -> Any:
+                i = next(queue, None)  # noqa: B023 - this round's queue
+                if i is None:
+                    return None
+                f = self.client.submit(_run_piece, fn, i, self._current(items[i]), pure=False,
+                                       retries=DASK_RETRIES)
+                futures[f] = i  # noqa: B023
+                if ac is not None:
+                    ac.add(f)
+                return f
+
+            first = [f for f in (submit_next() for _ in range(window)) if f is not None]
             lost = []
             try:
-                for f in as_completed(futures, loop=self.client.loop):
-                    i = futures[f]
+                done = as_completed(first, loop=self.client.loop)
+                for f in done:
+                    i = futures.pop(f)
+                    submit_next(done)  # the next piece goes out before this one's result is handled
                     if f.status == "cancelled":  # its shared data went with a worker
                         lost.append(i)
                         continue
-                    results[i] = _result(f.result(), keep_going)  # re-raises a worker's error, with its type
+                    value = f.result()
+                    del f  # the result's last reference on the cluster goes: the worker frees it
+                    results[i] = _result(value, keep_going)  # re-raises a worker's error, with its type
                     pending.discard(i)
+                    if on_result is not None:
+                        on_result(i, results[i])
                     if on_done is not None:
                         on_done(i)
             except BaseException:
