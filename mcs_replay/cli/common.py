@@ -30,7 +30,8 @@ if TYPE_CHECKING:
 __all__ = ["DEFAULT_CONNECT", "CompareOpt", "ConnectOpt", "FilterOpt", "FrameOpt", "KinematicsOpt", "LogArg",
            "LogsArg", "MeasuredOpt", "NoiseOpt", "PlantOpt", "PlantParamsOpt", "PlotOpt", "ProgressBar",
            "QuietOpt", "SeedOpt", "SetpointModeOpt", "SetpointOpt", "SpawnOpt", "Stages", "StepsOpt",
-           "compare_mode", "console", "err", "fmt", "live_target", "log_options", "preflight", "signal_specs",
+           "compare_mode", "console", "err", "fmt", "live_target", "log_options", "plot_option", "preflight",
+           "signal_specs",
            "step_detection", "take_stdout", "undefined_cell", "with_parameters"]
 
 F = TypeVar("F", bound=Callable[..., Any])
@@ -68,10 +69,26 @@ DEFAULT_CONNECT = "rerun+http://127.0.0.1:9876/proxy"
 """``--connect`` without an address: Rerun's default viewer (io.rerun_writer.DEFAULT_CONNECT, without
 importing it at start-up)."""
 
-PlotOpt = Annotated[Path | None, typer.Option(
-    "--plot", metavar="OUT.png|OUT.svg|OUT.html", show_default="not drawn",
-    help="A picture of the run, for those who do not open a viewer: the setpoints, the measured state and "
-    "every generator or run, against time (matplotlib: pip install 'mcs-replay[plot]').")]
+def plot_option(picture: str) -> Any:
+    """The ``--plot OUT.png|OUT.svg|OUT.html`` option of a command, its help saying what is drawn.
+
+    Parameters
+    ----------
+    picture : str
+        What the picture shows (``the Pareto front ...``).
+
+    Returns
+    -------
+    typing.Annotated
+        The parameter's annotation for typer.
+    """
+    return Annotated[Path | None, typer.Option(
+        "--plot", metavar="OUT.png|OUT.svg|OUT.html", show_default="not drawn",
+        help=f"A picture for those who do not open a viewer: {picture}; axes labelled with units "
+        "(matplotlib: pip install 'mcs-replay[plot]').")]
+
+
+PlotOpt = plot_option("the setpoints, the measured state and every generator or run, against time")
 SpawnOpt = Annotated[bool, typer.Option(
     "--spawn", show_default="off: no viewer started",
     help="Start a Rerun viewer and stream the recording into it (as Rerun's examples' --spawn).")]
@@ -81,8 +98,12 @@ ConnectOpt = Annotated[str | None, typer.Option(
     "rerun+http://127.0.0.1:9876/proxy, the viewer's own).")]
 
 
-def live_target(spawn: bool, connect: str | None) -> str | None:
-    """The viewer to stream into from ``--spawn`` and ``--connect``.
+def live_target(spawn: bool, connect: str | None, rrd: Path | None = None) -> str | None:
+    """The viewer to stream into from ``--spawn`` and ``--connect``; with ``--rrd -``, stdout taken.
+
+    Every command that writes a Rerun recording calls it before any work and hands what it returns to
+    the recording's writer as ``live`` (:func:`mcs_replay.io.rerun_writer.write_recording`, through
+    :func:`~mcs_replay.io.rerun_writer.recording_target`).
 
     Parameters
     ----------
@@ -90,17 +111,34 @@ def live_target(spawn: bool, connect: str | None) -> str | None:
         ``--spawn``.
     connect : str or None
         ``--connect``'s address.
+    rrd : Path, optional
+        ``--rrd``: ``-`` streams the recording to stdout, so the tables go to stderr (:func:`take_stdout`).
+
+    Returns
+    -------
+    str or None
+        ``spawn``, the address to connect to, or None (no viewer).
 
     Raises
     ------
     SpecError
         If both are given.
+    OutputError
+        If ``--rrd -`` is given with one of them (stdout carries one stream).
     """
     if spawn and connect is not None:
         from ..exceptions import SpecError
 
         raise SpecError("give --spawn or --connect, not both")
-    return "spawn" if spawn else connect
+    live = "spawn" if spawn else connect
+    if rrd is not None and str(rrd) == "-":
+        if live is not None:
+            from ..exceptions import OutputError
+
+            raise OutputError("--rrd - streams to stdout: give --spawn/--connect without it, or --rrd FILE",
+                              source="-")
+        take_stdout()
+    return live
 
 
 def err(text: str) -> None:
@@ -477,7 +515,8 @@ def preflight(logs: Sequence[Path], outputs: Sequence[tuple[str, Path | None, tu
     logs : sequence of Path
         The inputs.
     outputs : sequence of (str, Path or None, tuple of str)
-        Each output as (its flag, its path or None if not asked for, the suffixes it may end in).
+        Each output as (its flag, its path or None if not asked for, the suffixes it may end in); a path
+        ``-`` (``--rrd -``: stdout) is no file and not checked.
     read : ReadOptions
         How the logs are read.
     window : Window
@@ -504,6 +543,8 @@ def preflight(logs: Sequence[Path], outputs: Sequence[tuple[str, Path | None, tu
     from ..io.probe import probe_log
     from ..jobs.preflight import check_job_size
 
+    outputs = [(flag, None if p is not None and str(p) == "-" else p, suffixes)  # --rrd -: stdout, no file
+               for flag, p, suffixes in outputs]
     check_outputs([OutputPath(p, flag, suffixes) for flag, p, suffixes in outputs], logs)
     paths = [p for _, p, _ in outputs if p is not None]
     rate = window.rate_hz if window.rate_hz is not None else plant_rate_hz

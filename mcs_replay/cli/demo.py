@@ -45,13 +45,15 @@ class DemoOutcome:
     """Every file written."""
 
 
-def demo_jobs(out_dir: Path) -> list[tuple[str, FilterJob]]:
+def demo_jobs(out_dir: Path, live: str | None = None) -> list[tuple[str, FilterJob]]:
     """The demo's jobs with their inputs in the bundled samples and outputs in ``out_dir``.
 
     Parameters
     ----------
     out_dir : Path
         Where the outputs go.
+    live : str, optional
+        Stream each job's recording into a viewer too (``spawn`` or a gRPC address).
     """
     samples = data_dir("samples")
     jobs = []
@@ -63,17 +65,20 @@ def demo_jobs(out_dir: Path) -> list[tuple[str, FilterJob]]:
             filters=parse_filter_specs(d["filters"]),
             out=out_dir / f"{key}.mcap",
             rrd=out_dir / f"{key}.rrd",
+            live=live,
         )))
     return jobs
 
 
-def run_demo(out_dir: Path, *, progress: Progress | None = None) -> DemoOutcome:
+def run_demo(out_dir: Path, *, live: str | None = None, progress: Progress | None = None) -> DemoOutcome:
     """Run every demo job, writing into ``out_dir`` (created if missing).
 
     Parameters
     ----------
     out_dir : Path
         Where the outputs go.
+    live : str, optional
+        Stream each recording into a viewer too: ``spawn`` (``--spawn``) or a gRPC address (``--connect``).
     progress : Progress, optional
         Told of each stage and each file written.
     """
@@ -82,7 +87,7 @@ def run_demo(out_dir: Path, *, progress: Progress | None = None) -> DemoOutcome:
         out_dir.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise OutputError(f"cannot create the directory: {e.strerror}", source=str(out_dir)) from None
-    jobs = demo_jobs(out_dir)
+    jobs = demo_jobs(out_dir, live)
     from ..io.atomic import OutputPath, check_outputs, output_set
 
     check_outputs([OutputPath(p, flag, ()) for _, job in jobs

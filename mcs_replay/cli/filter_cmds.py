@@ -26,7 +26,6 @@ from .common import (
     live_target,
     log_options,
     signal_specs,
-    take_stdout,
 )
 from .config import log_command
 
@@ -198,12 +197,10 @@ def filter_(
     from ..jobs.filter import FilterJob, run_filter_job
     from ..spec import parse_filter_specs
 
-    live = live_target(spawn, connect)
+    live = live_target(spawn, connect, rrd)
     if out is None and rrd is None and live is None and plot is None:
         raise OutputError("nothing to write: give -o OUT.mcap|OUT.csv and/or --rrd OUT.rrd (or --spawn, "
                           "--connect, --plot)")
-    if rrd is not None and str(rrd) == "-":
-        take_stdout()
     job = FilterJob(log=log, setpoints=signal_specs(setpoint), measured=signal_specs(measured),
                     filters=parse_filter_specs(filters), read=read, window=window, out=out, rrd=rrd,
                     limits=limits, live=live, plot=plot)
@@ -239,13 +236,16 @@ def filters_cmd() -> None:
 @app.command()
 def demo(
     out_dir: Annotated[Path, typer.Argument(help="Where to write the outputs.")] = Path("mcs-replay-demo"),
+    spawn: SpawnOpt = False,
+    connect: ConnectOpt = None,
 ) -> None:
     """Run the filter pipeline on the bundled samples and show how each filter did."""
     from .demo import run_demo
 
+    live = live_target(spawn, connect)
     stages = Stages(quiet=False)
     try:
-        outcome = run_demo(out_dir, progress=stages)
+        outcome = run_demo(out_dir, live=live, progress=stages)
     finally:
         stages.close()
     for title, report in outcome.reports:

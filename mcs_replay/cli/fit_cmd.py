@@ -11,10 +11,25 @@ import typer
 from ..io import ReadOptions
 from ..jobs.preflight import DEFAULT_LIMITS, JobLimits
 from ..ticks import Window
-from .common import QuietOpt, Stages, console, fmt, preflight, signal_specs
+from .common import (
+    ConnectOpt,
+    QuietOpt,
+    SpawnOpt,
+    Stages,
+    console,
+    fmt,
+    live_target,
+    plot_option,
+    preflight,
+    signal_specs,
+)
 from .config import log_command
 
 __all__ = ["fit"]
+
+_PlotOpt = plot_option("recorded against fitted: helicopter, the measured and the simulated angle, the "
+                       "residual and the command; quadrotor-rate, per axis the recorded and the twin's rate "
+                       "and command on the held-out part")
 
 
 def _by_axis(texts: list[str] | None, flag: str) -> dict[str, Any]:
@@ -70,7 +85,12 @@ def fit(
         "--json", show_default="not written", help="quadrotor-rate: the validation report as JSON.")] = None,
     rrd: Annotated[Path | None, typer.Option(
         "--rrd", show_default="not written",
-        help="quadrotor-rate: recorded vs twin rate and command on the held-out part (Rerun).")] = None,
+        help="A Rerun recording of recorded against fitted: helicopter, the measured and the simulated "
+        "angle, the residual and the command; quadrotor-rate, the recorded and the twin's rate and command "
+        "on the held-out part; - streams it to stdout (| rerun -).")] = None,
+    spawn: SpawnOpt = False,
+    connect: ConnectOpt = None,
+    plot: _PlotOpt = None,
     plant_params: Annotated[Path | None, typer.Option(
         "--plant-params", show_default="the defaults",
         help="A TOML file: the fit's start and the values of the parameters held.")] = None,
@@ -86,10 +106,12 @@ def fit(
     Example: mcs-replay fit samples/px4_takeoff_sitl.ulg --plant quadrotor-rate -o twin.toml --json twin.json
     """
     from ..exceptions import SpecError
+    from ..io.plot_writer import PLOT_SUFFIXES
 
     twin = plant == "quadrotor-rate"
+    live = live_target(spawn, connect, rrd)
     preflight([log], [("-o", out, (".toml",)), ("--json", json_out if twin else None, (".json",)),
-                      ("--rrd", rrd if twin else None, (".rrd",))],
+                      ("--rrd", rrd, (".rrd",)), ("--plot", plot, PLOT_SUFFIXES)],
               read=read, window=window, limits=limits, signals=3 if twin else 2, generators=1,
               runs=1, plant_rate_hz=250.0 if twin else None)
     stages = Stages(quiet)
@@ -100,7 +122,7 @@ def fit(
                          setpoints=_by_axis(setpoint, "-s"), measured=_by_axis(measured, "-m"),
                          commands=_by_axis(command, "-u"), holdout=holdout,
                          px4_params=Path(params) if params else None, plant_params=plant_params, out=out,
-                         json_out=json_out, rrd=rrd, read=read, window=window)
+                         json_out=json_out, rrd=rrd, live=live, plot=plot, read=read, window=window)
         try:
             result = run_twin_fit_job(job, progress=stages)
         finally:
@@ -110,7 +132,7 @@ def fit(
     from ..jobs.fit import FitJob, run_fit_job
     from ..jobs.tune import parse_param_names
 
-    for name, given in (("--json", json_out), ("--rrd", rrd), ("-s", setpoint)):
+    for name, given in (("--json", json_out), ("-s", setpoint)):
         if given:
             raise SpecError(f"{name} is for --plant quadrotor-rate", where=name)
     if not measured or not command or len(measured) != 1 or len(command) != 1:
@@ -118,7 +140,7 @@ def fit(
     y, u = signal_specs([measured[0], command[0]])
     job = FitJob(log=log, measured=y, command=u, plant=plant,
                  params=parse_param_names(params) if params is not None else [], plant_params=plant_params,
-                 segment_s=segment, read=read, window=window, out=out)
+                 segment_s=segment, read=read, window=window, out=out, rrd=rrd, live=live, plot=plot)
     try:
         result = run_fit_job(job, progress=stages)
     finally:

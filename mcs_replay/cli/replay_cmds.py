@@ -36,7 +36,6 @@ from .common import (
     live_target,
     signal_specs,
     step_detection,
-    take_stdout,
     undefined_cell,
 )
 from .config import log_command
@@ -90,9 +89,7 @@ def replay(
     from ..jobs.replay import ReplayJob, run_replay_job
     from ..sim import parse_noise
 
-    live = live_target(spawn, connect)
-    if rrd is not None and str(rrd) == "-":
-        take_stdout()
+    live = live_target(spawn, connect, rrd)
     job = ReplayJob(log=log, setpoints=signal_specs(setpoint), measured=signal_specs(measured), plant=plant,
                     setpoint_mode=setpoint_mode, frame=parse_frame(frame), kinematics=kinematics,
                     runs=list(runs or []), mode=compare_mode(compare),
@@ -165,7 +162,9 @@ def reproduce(
                                                   help="Write every row as JSON.")] = None,
     rrd_dir: Annotated[Path | None, typer.Option(
         "--rrd", show_default="not written", help="Write one Rerun recording per experiment into this "
-        "directory.")] = None,
+        "directory; - streams them to stdout, one after the other (| rerun -).")] = None,
+    spawn: SpawnOpt = False,
+    connect: ConnectOpt = None,
     quiet: QuietOpt = False,
 ) -> None:
     """Run the paper's experiments (Secs. III-IV) from built-in scenarios; show ours beside the paper's."""
@@ -180,11 +179,13 @@ def reproduce(
 
     if json_out is not None and json_out.suffix.lower() != ".json":
         raise OutputError("the rows go to a .json file", source=str(json_out))
+    live = live_target(spawn, connect, rrd_dir)
     check_outputs([OutputPath(json_out, "--json", (".json",), "the rows"),  # before any work
-                   OutputPath(rrd_dir, "--rrd", (), "the recordings' folder", directory=True)])
+                   OutputPath(None if str(rrd_dir) == "-" else rrd_dir, "--rrd", (), "the recordings' folder",
+                              directory=True)])  # --rrd -: stdout
     stages = Stages(quiet)
     try:
-        rows = run_reproduce(experiments or None, rrd_dir=rrd_dir, progress=stages)
+        rows = run_reproduce(experiments or None, rrd_dir=rrd_dir, live=live, progress=stages)
     finally:
         stages.close()
     if json_out is not None:

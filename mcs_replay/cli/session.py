@@ -132,13 +132,14 @@ KEYS: dict[str, Key] = {k.name: k for k in (
     Key("holdout", Kind.FLOAT, "fit --plant quadrotor-rate: the last part of the flown time held out"),
     Key("out", Kind.PATH, "the output file (-o)"),
     Key("rrd", Kind.PATH, "a Rerun recording to write"),
-    Key("spawn", Kind.BOOL, "filter/replay: start a Rerun viewer and stream into it"),
-    Key("connect", Kind.STR, "filter/replay: stream into the Rerun viewer at this address"),
-    Key("plot", Kind.PATH, "filter/replay: a picture to draw (.png, .svg, .html)"),
+    Key("spawn", Kind.BOOL, "filter/replay/sweep/fit: start a Rerun viewer and stream the recording into it"),
+    Key("connect", Kind.STR, "filter/replay/sweep/fit: stream the recording into the Rerun viewer at this "
+        "address"),
+    Key("plot", Kind.PATH, "filter/replay/sweep/fit: a picture to draw (.png, .svg, .html): the runs, the "
+        "Pareto front (sweep), recorded against fitted (fit)"),
     Key("table", Kind.PATH, "a metrics table to write"),
     Key("summary", Kind.PATH, "sweep: a summary table to write"),
     Key("pareto", Kind.STR, "sweep: the Pareto front's two metrics, X,Y (a lag, a roughness)"),
-    Key("plot", Kind.PATH, "sweep: a PNG of the Pareto front to write"),
     Key("json", Kind.PATH, "tune: the history as JSON; fit --plant quadrotor-rate: the validation report"),
     Key("quiet", Kind.BOOL, "no progress on stderr"),
 )}

@@ -12,6 +12,7 @@ from ..jobs.preflight import DEFAULT_LIMITS, JobLimits
 from ..ticks import Window
 from .common import (
     CompareOpt,
+    ConnectOpt,
     FrameOpt,
     KinematicsOpt,
     LogsArg,
@@ -22,10 +23,13 @@ from .common import (
     SeedOpt,
     SetpointModeOpt,
     SetpointOpt,
+    SpawnOpt,
     StepsOpt,
     compare_mode,
     console,
     fmt,
+    live_target,
+    plot_option,
     preflight,
     signal_specs,
     step_detection,
@@ -37,6 +41,9 @@ __all__ = ["sweep"]
 _TOP = 10
 _FRONT_ROWS = 20
 """The most front settings listed in the terminal (evenly along the front, both ends included)."""
+
+_PlotOpt = plot_option("the Pareto front of lag against smoothness (the --pareto metrics), every setting a "
+                       "point, one panel per axis")
 
 
 @log_command()
@@ -101,11 +108,10 @@ def sweep(
         "--rrd", show_default="not written",
         help="A Rerun recording: the Pareto front (a scatter of every setting, the front highlighted), each "
         "metric against each swept parameter, and the responses of the best settings and of the paper's "
-        "default.")] = None,
-    plot: Annotated[Path | None, typer.Option(
-        "--plot", metavar="FILE.png", show_default="not written",
-        help="A PNG of the Pareto front, one panel per axis (needs matplotlib: pip install "
-        "'mcs-replay[plot]').")] = None,
+        "default; - streams it to stdout (| rerun -).")] = None,
+    spawn: SpawnOpt = False,
+    connect: ConnectOpt = None,
+    plot: _PlotOpt = None,
     limits: JobLimits = DEFAULT_LIMITS,
     quiet: Annotated[bool, typer.Option(
         "--quiet", "-q", help="No progress on stderr (there is a progress bar when stderr is a terminal, "
@@ -116,13 +122,15 @@ def sweep(
     Example: mcs-replay sweep samples/helicopter_telemetry.csv -s setpoint -m angle -f mcs:ratio=0.01:0.5:50
     """
     from ..frames import parse_frame
+    from ..io.plot_writer import PLOT_SUFFIXES
     from ..jobs.sweep import SweepJob, parse_pareto, run_sweep_job
     from ..sim import parse_noise
 
     n_settings = _grid_size(grids)
+    live = live_target(spawn, connect, rrd)
     preflight(list(logs), [("--table", table, (".csv", ".parquet")),
                            ("--summary", summary, (".csv", ".parquet")),
-                           ("--rrd", rrd, (".rrd",)), ("--plot", plot, (".png",))],
+                           ("--rrd", rrd, (".rrd",)), ("--plot", plot, PLOT_SUFFIXES)],
               read=read, window=window, limits=limits, signals=len(setpoint or []) or 1,
               generators=n_settings, runs=n_settings if plant is not None else 0)
     job = SweepJob(
@@ -132,7 +140,7 @@ def sweep(
         noise=parse_noise(noise, seed), plant_params=plant_params, read=read, window=window, metric=metric,
         pareto=parse_pareto(pareto, plant is not None) if pareto else None,
         jobs=jobs, cluster=cluster, keep_going=keep_going, table=table, summary=summary, rrd=rrd, plot=plot,
-        step_detection=step_detection(steps))
+        live=live, step_detection=step_detection(steps))
     bar = ProgressBar(quiet, unit="log × setting")
     try:
         report = run_sweep_job(job, bar)

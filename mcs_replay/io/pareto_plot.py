@@ -1,4 +1,5 @@
-"""A picture of a sweep's Pareto fronts (PNG, matplotlib imported only when one is drawn)."""
+"""A picture of a sweep's Pareto fronts (PNG, SVG or HTML: :mod:`.plot_writer`; matplotlib imported only when
+one is drawn)."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ import numpy as np
 
 from ..exceptions import OutputError
 
-__all__ = ["FrontPlot", "axis_scale", "use_log_scale", "write_front_png"]
+__all__ = ["FrontPlot", "axis_scale", "use_log_scale", "write_front_plot"]
 
 LOG_SPAN = 100.0
 """An axis whose positive values span more than this factor is drawn on a log scale."""
@@ -77,13 +78,14 @@ def _labelled(n: int) -> list[int]:
     return sorted({round(i) for i in np.linspace(0, n - 1, MAX_LABELS)})
 
 
-def write_front_png(path: Path, panels: Sequence[FrontPlot], *, title: str = "") -> None:
-    """Draw the panels side by side (one per axis of the sweep) and write them as a PNG.
+def write_front_plot(path: Path, panels: Sequence[FrontPlot], *, title: str = "") -> None:
+    """Draw the panels side by side (one per axis of the sweep) and write them as PNG, SVG or HTML.
 
     Parameters
     ----------
     path : Path
-        The .png file (replaced whole, or left as it was on an error).
+        The ``.png``, ``.svg`` or ``.html`` file (replaced whole, joining the command's output set, or left
+        as it was on an error).
     panels : sequence of FrontPlot
         At least one.
     title : str
@@ -92,10 +94,13 @@ def write_front_png(path: Path, panels: Sequence[FrontPlot], *, title: str = "")
     Raises
     ------
     OutputError
-        If there is no panel, matplotlib is missing, or the file cannot be written.
+        If there is no panel, the suffix is not a plot's, matplotlib is missing, or the file cannot be
+        written.
     """
     from .atomic import atomic_output
+    from .plot_writer import plot_kind, save_figure
 
+    kind = plot_kind(path)
     if not panels:
         raise OutputError("nothing to plot: no axis", source=str(path))
     try:
@@ -137,7 +142,4 @@ def write_front_png(path: Path, panels: Sequence[FrontPlot], *, title: str = "")
     if title:
         fig.suptitle(title, fontsize=10)
     with atomic_output(path) as tmp:
-        try:
-            fig.savefig(tmp, format="png", dpi=110)
-        except OSError as e:
-            raise OutputError(f"cannot write the plot: {e}", source=str(path)) from None
+        save_figure(fig, tmp, kind, title=title)

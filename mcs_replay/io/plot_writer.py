@@ -11,12 +11,13 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from ..exceptions import OutputError
 
-__all__ = ["PLOT_SUFFIXES", "Line", "PlotPanel", "write_plot"]
+__all__ = ["PLOT_SUFFIXES", "Line", "PlotPanel", "plot_kind", "save_figure", "write_plot"]
 
 PLOT_SUFFIXES = (".png", ".svg", ".html")
 """The suffixes ``--plot`` takes."""
@@ -72,9 +73,7 @@ def write_plot(path: Path, panels: Sequence[PlotPanel], *, title: str = "",
     OutputError
         If matplotlib is not installed, the suffix is unknown, or there is no panel.
     """
-    kind = (suffix or Path(path).suffix).lower()
-    if kind not in PLOT_SUFFIXES:
-        raise OutputError(f"a plot must end in {', '.join(PLOT_SUFFIXES)}", source=str(path))
+    kind = plot_kind(path, suffix)
     if not panels:
         raise OutputError("nothing to plot", source=str(path))
     try:
@@ -106,6 +105,52 @@ def write_plot(path: Path, panels: Sequence[PlotPanel], *, title: str = "",
         if title:
             fig.suptitle(title, fontsize=11)
         fig.tight_layout()
+        save_figure(fig, path, kind, title=title)
+    finally:
+        plt.close(fig)
+
+
+def plot_kind(path: Path, suffix: str | None = None) -> str:
+    """The format of a plot: its suffix, lower case, checked to be one of :data:`PLOT_SUFFIXES`.
+
+    Parameters
+    ----------
+    path : Path
+        The file.
+    suffix : str, optional
+        The format, when ``path`` is a temporary file.
+
+    Raises
+    ------
+    OutputError
+        For another suffix.
+    """
+    kind = (suffix or Path(path).suffix).lower()
+    if kind not in PLOT_SUFFIXES:
+        raise OutputError(f"a plot must end in {', '.join(PLOT_SUFFIXES)}", source=str(path))
+    return kind
+
+
+def save_figure(fig: Any, path: Path, kind: str, *, title: str = "") -> None:
+    """Save a matplotlib figure as PNG, SVG or an HTML page holding the SVG.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+        The figure, drawn.
+    path : Path
+        The file to write.
+    kind : str
+        ``.png``, ``.svg`` or ``.html`` (:func:`plot_kind`).
+    title : str
+        The HTML page's title.
+
+    Raises
+    ------
+    OutputError
+        If the file cannot be written.
+    """
+    try:
         if kind == ".html":
             import io
 
@@ -118,8 +163,8 @@ def write_plot(path: Path, panels: Sequence[PlotPanel], *, title: str = "",
             Path(path).write_text(f"{head}\n<body>\n{svg}\n</body></html>\n", encoding="utf-8")
         else:
             fig.savefig(path, format=kind[1:], dpi=110)
-    finally:
-        plt.close(fig)
+    except OSError as e:
+        raise OutputError(f"cannot write the plot: {e.strerror or e}", source=str(path)) from None
 
 
 def _escape(text: str) -> str:

@@ -19,8 +19,9 @@ and call :func:`write_recording`.
 
 from __future__ import annotations
 
+import contextlib
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -55,6 +56,8 @@ __all__ = [
     "build_blueprint",
     "entity_path",
     "is_relative_clock",
+    "recording_file",
+    "recording_target",
     "robust_range",
     "send_series",
     "signal_panels",
@@ -75,6 +78,46 @@ DEFAULT_CONNECT = "rerun+http://127.0.0.1:9876/proxy"
 RELATIVE_BEFORE_NS = 315_532_800_000_000_000
 """1980-01-01 in ns since the Unix epoch: a log that starts before is on a relative clock (no wall-clock
 log is that old), and its recording's timeline is a duration."""
+
+
+def recording_file(rrd: Path | None) -> Path | None:
+    """The file ``--rrd`` names: None for none, or for ``-`` (:data:`STDOUT`: the recording goes to stdout).
+
+    Parameters
+    ----------
+    rrd : Path or None
+        ``--rrd``'s value.
+    """
+    return None if rrd is None or str(rrd) == STDOUT else Path(rrd)
+
+
+@contextlib.contextmanager
+def recording_target(rrd: Path | None) -> Iterator[Path | None]:
+    """Where :func:`write_recording` writes what ``--rrd`` (and ``--spawn``/``--connect``) ask for.
+
+    A file: a temporary one beside it, joined to the command's output set
+    (:func:`mcs_replay.io.atomic.atomic_output`: renamed with the other outputs, or not at all);
+    ``-``: stdout itself; None: no file (a viewer only). Every command that writes a recording goes through
+    here, with its ``live`` passed on to :func:`write_recording`.
+
+    Parameters
+    ----------
+    rrd : Path or None
+        ``--rrd``'s value.
+
+    Yields
+    ------
+    Path or None
+        The ``out_path`` for :func:`write_recording`.
+    """
+    file = recording_file(rrd)
+    if file is None:
+        yield None if rrd is None else Path(STDOUT)
+        return
+    from .atomic import atomic_output
+
+    with atomic_output(file) as tmp:
+        yield tmp
 
 
 def is_relative_clock(start_ns: int) -> bool:
@@ -766,14 +809,14 @@ _TWIN_COLORS: dict[str, Color] = {"setpoint": (150, 150, 150), "recorded rate": 
                                   "twin command": (255, 127, 14)}
 
 
-def write_twin_rrd(out_path: Path, series: Mapping[str, Mapping[str, tuple[np.ndarray, np.ndarray]]], *,
-                   title: str, start_ns: int = 0) -> None:
+def write_twin_rrd(out_path: Path | None, series: Mapping[str, Mapping[str, tuple[np.ndarray, np.ndarray]]],
+                   *, title: str, start_ns: int = 0, live: str | None = None) -> None:
     """Write a rate twin's held-out check: per axis a rate panel and a command panel, recorded vs twin.
 
     Parameters
     ----------
-    out_path : Path
-        The ``.rrd`` file.
+    out_path : Path or None
+        The ``.rrd`` file; ``-``: stdout; None: no file (``live`` only).
     series : Mapping
         Axis -> name (``setpoint``, ``recorded rate``, ``twin rate``, ``recorded command``,
         ``twin command``) -> ``(t_s, values)``, each shape (m,): s from the log's start and rad/s (rates)
@@ -782,6 +825,8 @@ def write_twin_rrd(out_path: Path, series: Mapping[str, Mapping[str, tuple[np.nd
         The recording's name.
     start_ns : int
         The log's start, ns on its clock (the times are logged at ``start_ns + t_s``).
+    live : str, optional
+        Stream to a viewer too (:func:`write_recording`).
     """
     out: list[Series] = []
     groups: list[PanelGroup] = []
@@ -801,4 +846,5 @@ def write_twin_rrd(out_path: Path, series: Mapping[str, Mapping[str, tuple[np.nd
             if paths:
                 panels.append(Panel(title=f"{axis} {kind}, {unit} (held-out part)", paths=tuple(paths)))
         groups.append(PanelGroup(name=axis, panels=tuple(panels)))
-    write_recording(out_path, out, groups, recording_name=title, duration=is_relative_clock(start_ns))
+    write_recording(out_path, out, groups, recording_name=title, duration=is_relative_clock(start_ns),
+                    live=live)

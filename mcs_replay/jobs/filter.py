@@ -65,21 +65,19 @@ class FilterReport:
 
 def _check_outputs(job: FilterJob) -> None:
     from ..io.atomic import OutputPath, check_outputs
+    from ..io.plot_writer import PLOT_SUFFIXES
+    from ..io.rerun_writer import recording_file
 
     check_outputs([OutputPath(job.out, "-o", (".mcap", ".csv")),
-                   OutputPath(_file(job.rrd), "--rrd", (".rrd",), "the Rerun recording"),
-                   OutputPath(job.plot, "--plot", (".png", ".svg", ".html"), "the plot")], [job.log])
-
-
-def _file(rrd: Path | None) -> Path | None:
-    """``--rrd``'s file; None for none or ``-`` (stdout)."""
-    return None if rrd is None or str(rrd) == "-" else rrd
+                   OutputPath(recording_file(job.rrd), "--rrd", (".rrd",), "the Rerun recording"),
+                   OutputPath(job.plot, "--plot", PLOT_SUFFIXES, "the plot")], [job.log])
 
 
 def _check_size(job: FilterJob, probe: object, progress: Progress) -> None:
+    from ..io.rerun_writer import recording_file
     from .preflight import check_job_size
 
-    outputs = [p for p in (job.out, _file(job.rrd)) if p is not None]
+    outputs = [p for p in (job.out, recording_file(job.rrd)) if p is not None]
     try:
         size = job.log.stat().st_size if job.log.is_file() else 0
     except OSError:
@@ -147,19 +145,15 @@ def run_filter_job(job: FilterJob, *, command_line: Sequence[str] = (),
         if job.rrd is not None or job.live is not None:
             say(f"writing {job.rrd or 'to the viewer'}")
             from ..io.recovery import RECORD_NAME, recovery_record
-            from ..io.rerun_writer import write_rrd
+            from ..io.rerun_writer import recording_file, recording_target, write_rrd
 
             record = recovery_record(log)
-            rrd_args = {"recording_name": job.log.name, "live": job.live,
-                        "properties": {RECORD_NAME: record} if record else None}
-            rrd_file = _file(job.rrd)
-            if rrd_file is None:  # stdout or a viewer only: streamed, no file to rename
-                write_rrd(job.rrd, result, **rrd_args)  # type: ignore[arg-type]
-            else:
-                with outputs.file(rrd_file) as tmp:
-                    write_rrd(tmp, result, **rrd_args)  # type: ignore[arg-type]
-                    at_stage("write")
-                written.append(rrd_file)
+            with recording_target(job.rrd) as target:  # a file of the set, stdout, or a viewer only
+                write_rrd(target, result, recording_name=job.log.name, live=job.live,
+                          properties={RECORD_NAME: record} if record else None)
+                at_stage("write")
+            if recording_file(job.rrd) is not None:
+                written.append(job.rrd)  # type: ignore[arg-type]
         if job.plot is not None:
             say(f"drawing {job.plot}")
             from ..io.plot_writer import write_plot

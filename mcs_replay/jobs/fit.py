@@ -495,10 +495,19 @@ class FitJob(Sampling):
     """The shooting segments' length, s."""
     out: Path | None = None
     """The parameter file (TOML) to write."""
+    rrd: Path | None = None
+    """``--rrd``: the measured and the fitted angle, the residual and the command (Rerun; ``-``: stdout)."""
+    live: str | None = None
+    """Stream the recording into a viewer too: ``spawn`` (``--spawn``) or a gRPC address (``--connect``)."""
+    plot: Path | None = None
+    """``--plot``: the same as a picture, ``.png``, ``.svg`` or ``.html`` (matplotlib)."""
 
 
 def run_fit_job(job: FitJob, *, progress: Progress | None = None) -> FitResult:
-    """Run one ``fit`` job: read the log, fit, write the parameter file.
+    """Run one ``fit`` job: read the log, fit, write the parameter file, the recording and the picture.
+
+    The outputs appear together or not at all (:func:`mcs_replay.io.atomic.output_set`); their paths are
+    checked before the log is read.
 
     Parameters
     ----------
@@ -517,7 +526,9 @@ def run_fit_job(job: FitJob, *, progress: Progress | None = None) -> FitResult:
     SpecError
         If the plant is not the helicopter, or a parameter is unknown.
     """
-    from ..io.atomic import atomic_output, check_not_input
+    from ..io.atomic import OutputPath, atomic_output, check_outputs, output_set
+    from ..io.plot_writer import PLOT_SUFFIXES
+    from ..io.rerun_writer import recording_file
     from ..sim.registry import get_plant, load_plant_params
 
     progress = progress or NullProgress()
@@ -527,13 +538,10 @@ def run_fit_job(job: FitJob, *, progress: Progress | None = None) -> FitResult:
     if not (math.isfinite(job.segment_s) and job.segment_s > 0):
         raise SpecError(f"the segment length must be a positive number of seconds, got {job.segment_s!r}",
                         where="--segment")
+    check_outputs([OutputPath(job.out, "-o", (".toml",), "the parameter file"),
+                   OutputPath(recording_file(job.rrd), "--rrd", (".rrd",), "the Rerun recording"),
+                   OutputPath(job.plot, "--plot", PLOT_SUFFIXES, "the plot")], [job.log])
     start = load_plant_params(plant, job.plant_params)
-    if job.out is not None:
-        check_not_input(job.out, [job.log])
-        if job.out.suffix.lower() != ".toml":
-            from ..exceptions import OutputError
-
-            raise OutputError("the parameter file must end in .toml", source=str(job.out))
     progress.stage(f"reading {job.log}")
     sampled = sample_log(job.log, [job.measured, job.command], read=job.read, window=job.window, plant=plant,
                          by_axis=False, note=progress.info)
@@ -548,11 +556,96 @@ def run_fit_job(job: FitJob, *, progress: Progress | None = None) -> FitResult:
         raise e.at(source=str(job.log)) from None
     for problem in result.problems:
         warnings.warn(McsReplayWarning(f"poor fit of {job.log}: {problem}"), stacklevel=2)
-    if job.out is not None:
-        with atomic_output(job.out) as tmp:
-            tmp.write_text(params_toml(result, source=str(job.log)))
-        progress.info(f"wrote {job.out}")
+    written: list[Path] = []
+    with output_set():  # every output complete, then renamed together (or none)
+        if job.out is not None:
+            with atomic_output(job.out) as tmp:
+                tmp.write_text(params_toml(result, source=str(job.log)))
+            written.append(job.out)
+        panels = _fit_panels(result, u)
+        title = f"fit of {job.log.name}: {len(grid)} ticks at {rate:g} Hz, R² {result.r2:.6f}"
+        if job.rrd is not None or job.live is not None:
+            progress.stage(f"writing {job.rrd or 'to the viewer'}")
+            _write_rrd(job.rrd, panels, grid, title, job.live)
+            if recording_file(job.rrd) is not None:
+                written.append(job.rrd)
+        if job.plot is not None:
+            progress.stage(f"drawing {job.plot}")
+            _write_plot(job.plot, panels, grid, title)
+            written.append(job.plot)
+    for p in written:
+        progress.info(f"wrote {p}")
     return result
+
+
+_FIT_COLOR = (255, 127, 14)
+"""The fitted simulation's color (the measured reading's: the recordings' ``MEASURED_COLOR``)."""
+
+
+@dataclass(frozen=True, eq=False)
+class _Curve:
+    name: str
+    values: np.ndarray  # shape (n,): one value per tick, in its panel's unit
+    color: tuple[int, int, int]
+    step: bool = False  # held over the tick (the command)
+    dashed: bool = False  # in the picture (the measured reading, beside the fitted one)
+
+
+def _fit_panels(result: FitResult, command: np.ndarray) -> list[tuple[str, str, str, list[_Curve]]]:
+    """What the recording and the picture show, as (entity, title, y label with unit, curves): the
+    measured and the fitted angle (the readings through the fitted pot mapping, rad), the residual (ADC
+    counts) and the command."""
+    from ..io.rerun_writer import MEASURED_COLOR, SETPOINT_COLOR
+
+    p = result.params
+    span = p.pot_angle_at_one - p.pot_angle_at_zero
+    shooting = f"multiple shooting: each of the {result.n_segments} segments starts from its own fitted state"
+    return [
+        ("angle", f"angle: measured and fitted ({shooting})", "angle [rad]",
+         [_Curve("fitted", p.pot_angle_at_zero + span * result.simulated, _FIT_COLOR),  # the measured on top
+          _Curve("measured", p.pot_angle_at_zero + span * result.measured, MEASURED_COLOR, dashed=True)]),
+        ("residual", f"residual: fitted − measured reading, RMS {result.rms_lsb:.3g} LSB", "residual [LSB]",
+         [_Curve("residual", (result.simulated - result.measured) * _ADC, _FIT_COLOR)]),
+        ("command", "the command sent (-u), held over each tick", "u [-1 to 1]",
+         [_Curve("command", np.asarray(command, dtype=np.float64), SETPOINT_COLOR, step=True)]),
+    ]
+
+
+def _write_rrd(rrd: Path | None, panels: list[tuple[str, str, str, list[_Curve]]], grid: Any, title: str,
+               live: str | None) -> None:
+    """The panels of :func:`_fit_panels` as a Rerun recording on the log's timeline."""
+    from ..io.rerun_writer import (
+        Panel,
+        PanelGroup,
+        Series,
+        is_relative_clock,
+        recording_target,
+        write_recording,
+    )
+
+    t = np.asarray(grid.t_ns, dtype=np.int64)
+    series, views = [], []
+    for entity, heading, ylabel, curves in panels:
+        paths = [f"fit/{entity}/{c.name}" for c in curves]
+        series += [Series(path, c.name, t, c.values, c.color, step=c.step)
+                   for path, c in zip(paths, curves, strict=True)]
+        views.append(Panel(f"{heading} — {ylabel}", tuple(paths)))
+    with recording_target(rrd) as target:  # a file of the output set, stdout, or a viewer only
+        write_recording(target, series, [PanelGroup("fit", tuple(views))], recording_name=title,
+                        duration=is_relative_clock(grid.origin_ns), live=live)
+
+
+def _write_plot(path: Path, panels: list[tuple[str, str, str, list[_Curve]]], grid: Any, title: str) -> None:
+    """The panels of :func:`_fit_panels` as a picture."""
+    from ..io.atomic import atomic_output
+    from ..io.plot_writer import Line, PlotPanel, write_plot
+
+    t = (np.asarray(grid.t_ns, dtype=np.int64) - grid.origin_ns) / 1e9
+    drawn = [PlotPanel(heading, ylabel, [Line(c.name, t, c.values, c.color, step=c.step, dashed=c.dashed)
+                                         for c in curves])
+             for _, heading, ylabel, curves in panels]
+    with atomic_output(path) as tmp:
+        write_plot(tmp, drawn, title=title, suffix=path.suffix)
 
 
 def params_toml(result: FitResult, source: str = "") -> str:

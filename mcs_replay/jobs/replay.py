@@ -180,13 +180,14 @@ def run_replay_job(job: ReplayJob, *, command_line: Sequence[str] = (),
             at_stage("write")
             written.append(job.table)
         if job.rrd is not None or job.live is not None:
+            from ..io.rerun_writer import recording_file
+
             progress.stage(f"writing {job.rrd or 'to the viewer'}")
-            rrd_file = _file(job.rrd)
             _write_rrd(job.rrd, plant, batch, named, frame, job.log.name,
                        properties={RECORD_NAME: record} if record else None, live=job.live)
             at_stage("write")
-            if rrd_file is not None:
-                written.append(rrd_file)
+            if recording_file(job.rrd) is not None:
+                written.append(job.rrd)
         if job.out is not None:
             progress.stage(f"writing {job.out}")
             _write_mcap(job, sampled, plant, runs, batch, rows, command_line, model, frame_reason)
@@ -275,19 +276,17 @@ def _write_mcap(job: ReplayJob, sampled: Any, plant: Any, runs: Sequence[Run], b
 
 def _check_outputs(job: ReplayJob) -> None:
     from ..io.atomic import OutputPath, check_outputs
+    from ..io.plot_writer import PLOT_SUFFIXES
+    from ..io.rerun_writer import recording_file
 
     check_outputs([OutputPath(job.table, "--table", (".csv",), "the metrics table"),
-                   OutputPath(_file(job.rrd), "--rrd", (".rrd",), "the Rerun recording"),
+                   OutputPath(recording_file(job.rrd), "--rrd", (".rrd",), "the Rerun recording"),
                    OutputPath(job.out, "-o", (".mcap",), "the augmented log"),
-                   OutputPath(job.plot, "--plot", (".png", ".svg", ".html"), "the plot")], [job.log])
-
-
-def _file(rrd: Path | None) -> Path | None:
-    """``--rrd``'s file; None for none or ``-`` (stdout)."""
-    return None if rrd is None or str(rrd) == "-" else rrd
+                   OutputPath(job.plot, "--plot", PLOT_SUFFIXES, "the plot")], [job.log])
 
 
 def _check_size(job: ReplayJob, probe: Any, rate_hz: float, axes: int, runs: int) -> None:
+    from ..io.rerun_writer import recording_file
     from .preflight import check_job_size
 
     try:
@@ -295,7 +294,8 @@ def _check_size(job: ReplayJob, probe: Any, rate_hz: float, axes: int, runs: int
     except OSError:
         size = 0
     check_job_size(probe, rate_hz=rate_hz, start_s=job.window.start_s, end_s=job.window.end_s, signals=axes,
-                   generators=runs, runs=runs, outputs=[p for p in (job.table, _file(job.rrd), job.out) if p],
+                   generators=runs, runs=runs,
+                   outputs=[p for p in (job.table, recording_file(job.rrd), job.out) if p],
                    input_bytes=size, limits=job.limits, source=str(job.log))
 
 
@@ -319,8 +319,15 @@ _RUN_COLORS = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (14
 def _write_rrd(path: Path | None, plant: Any, batch: SimBatch, named: dict, frame: Frame | None, name: str,
                properties: dict[str, Any] | None = None, live: str | None = None) -> None:
     """The plots in the log's frame (beside the recorded signals); the 3-D view in the model's (z up)."""
-    from ..io.atomic import atomic_output
-    from ..io.rerun_writer import Body3D, Panel, PanelGroup, Series, is_relative_clock, write_recording
+    from ..io.rerun_writer import (
+        Body3D,
+        Panel,
+        PanelGroup,
+        Series,
+        is_relative_clock,
+        recording_target,
+        write_recording,
+    )
 
     model_batch, batch = batch, batch_in_frame(batch, frame)
     in_frame = f", {frame.value} frame" if frame is not None else ""
@@ -369,12 +376,8 @@ def _write_rrd(path: Path | None, plant: Any, batch: SimBatch, named: dict, fram
         groups.insert(len(groups) if rate_mode else 0, view)
     kw = {"bodies": bodies, "recording_name": f"replay {name} ({batch.mode.value} mode{in_frame})",
           "properties": properties, "duration": is_relative_clock(int(t[0]) if len(t) else 0), "live": live}
-    file = _file(path)
-    if file is None:  # stdout or a viewer only: streamed, no file to rename
-        write_recording(path, series, groups, **kw)
-        return
-    with atomic_output(file) as tmp:
-        write_recording(tmp, series, groups, **kw)
+    with recording_target(path) as target:  # a file of the output set, stdout, or a viewer only
+        write_recording(target, series, groups, **kw)
 
 
 def _write_plot(path: Path, plant: Any, batch: SimBatch, named: dict, frame: Frame | None,

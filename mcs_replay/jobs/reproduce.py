@@ -660,7 +660,7 @@ def run_experiment(experiment: Experiment) -> list[ReproRow]:
     return out.rows
 
 
-def run_reproduce(names: Sequence[str] | None = None, *, rrd_dir: Path | None = None,
+def run_reproduce(names: Sequence[str] | None = None, *, rrd_dir: Path | None = None, live: str | None = None,
                   progress: Progress | None = None) -> list[ReproRow]:
     """Run the paper's experiments and return ours beside the paper's, row by row.
 
@@ -677,7 +677,11 @@ def run_reproduce(names: Sequence[str] | None = None, *, rrd_dir: Path | None = 
     rrd_dir : Path, optional
         A directory (created if missing) for one Rerun recording per experiment,
         ``<rrd_dir>/<experiment>.rrd``: setpoints, every run's response in each
-        mode, the commands (rotor speed commands; the helicopter's u and duty).
+        mode, the commands (rotor speed commands; the helicopter's u and duty). ``-``: every recording to
+        stdout, one after the other (``| rerun -`` shows each).
+    live : str, optional
+        Stream each experiment's recording into a viewer too: ``spawn`` (``--spawn``) or a gRPC address
+        (``--connect``) (:func:`mcs_replay.io.rerun_writer.write_recording`).
     progress : Progress, optional
         Where stages and facts are reported (default: nowhere).
 
@@ -693,9 +697,12 @@ def run_reproduce(names: Sequence[str] | None = None, *, rrd_dir: Path | None = 
     OutputError
         If ``rrd_dir`` cannot be created or a recording cannot be written.
     """
+    from ..io.rerun_writer import STDOUT
+
     experiments = _resolve(names)
     progress = progress or NullProgress()
-    if rrd_dir is not None:
+    to_stdout = rrd_dir is not None and str(rrd_dir) == STDOUT
+    if rrd_dir is not None and not to_stdout:
         rrd_dir = Path(rrd_dir)
         try:
             rrd_dir.mkdir(parents=True, exist_ok=True)
@@ -716,10 +723,11 @@ def run_reproduce(names: Sequence[str] | None = None, *, rrd_dir: Path | None = 
                 warnings.warn(f"{exp.name}: {msg}", McsReplayWarning, stacklevel=2)
         for fact in _facts(exp, out.rows):
             progress.info(fact)
-        if rrd_dir is not None:
-            path = rrd_dir / f"{exp.name}.rrd"
-            _write_rrd(path, exp, out.traces)
-            progress.info(f"wrote {path}")
+        if rrd_dir is not None or live is not None:
+            path = None if rrd_dir is None else rrd_dir if to_stdout else Path(rrd_dir) / f"{exp.name}.rrd"
+            _write_rrd(path, exp, out.traces, live)
+            if path is not None and not to_stdout:
+                progress.info(f"wrote {path}")
     return rows
 
 
@@ -740,9 +748,19 @@ def _safe(name: str) -> str:
     return re.sub(r"[^A-Za-z0-9_-]+", "_", name).strip("_") or "_"
 
 
-def _write_rrd(path: Path, exp: Experiment, traces: Sequence[_Trace]) -> None:
-    from ..io.atomic import atomic_output
-    from ..io.rerun_writer import FILTER_COLORS, SETPOINT_COLOR, Panel, PanelGroup, Series, write_recording
+def _write_rrd(path: Path | None, exp: Experiment, traces: Sequence[_Trace], live: str | None = None) -> None:
+    """One experiment's recording: a file, stdout (``-``) or a viewer only (None), simulated time from 0 s
+    on a duration timeline."""
+    from ..io.rerun_writer import (
+        FILTER_COLORS,
+        SETPOINT_COLOR,
+        Panel,
+        PanelGroup,
+        Series,
+        is_relative_clock,
+        recording_target,
+        write_recording,
+    )
 
     series: list[Series] = []
     tabs: dict[str, dict[str, list[str]]] = {}
@@ -755,8 +773,10 @@ def _write_rrd(path: Path, exp: Experiment, traces: Sequence[_Trace]) -> None:
         tabs.setdefault(tr.tab, {}).setdefault(tr.panel, []).append(p)
     groups = [PanelGroup(tab, tuple(Panel(title, tuple(paths)) for title, paths in panels.items()))
               for tab, panels in tabs.items()]
-    with atomic_output(path) as tmp:
-        write_recording(tmp, series, groups, recording_name=f"mcs-replay reproduce {exp.name}")
+    start = min((int(tr.t_ns[0]) for tr in traces if len(tr.t_ns)), default=0)
+    with recording_target(path) as target:  # a file of the output set, stdout, or a viewer only
+        write_recording(target, series, groups, recording_name=f"mcs-replay reproduce {exp.name}",
+                        duration=is_relative_clock(start), live=live)
 
 
 # --------------------------------------------------------------------------------------------------

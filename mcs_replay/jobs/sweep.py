@@ -202,9 +202,11 @@ class SweepJob(Sampling):
     summary: Path | None = None
     """``--summary``: the per-setting aggregates (.csv or .parquet)."""
     rrd: Path | None = None
-    """``--rrd``: the Rerun recording."""
+    """``--rrd``: the Rerun recording (``-``: to stdout)."""
     plot: Path | None = None
-    """``--plot``: a PNG of the Pareto front (matplotlib)."""
+    """``--plot``: a picture of the Pareto front, ``.png``, ``.svg`` or ``.html`` (matplotlib)."""
+    live: str | None = None
+    """Stream the recording into a viewer too: ``spawn`` (``--spawn``) or a gRPC address (``--connect``)."""
     overlays: int = 3
     """How many of the best settings the recording overlays (besides the paper's default)."""
     overlay_logs: int = 4
@@ -835,18 +837,20 @@ def metric_table(closed_loop: bool) -> tuple[Metric, ...]:
 
 def _check_outputs(job: SweepJob) -> None:
     from ..io.atomic import check_not_input
+    from ..io.plot_writer import PLOT_SUFFIXES, plot_kind
+    from ..io.rerun_writer import recording_file
 
-    outs = [p for p in (job.table, job.summary, job.rrd, job.plot) if p is not None]
+    outs = [p for p in (job.table, job.summary, recording_file(job.rrd), job.plot) if p is not None]
     for out in outs:
         check_not_input(out, job.logs)
     for p in (job.table, job.summary):
         if p is not None and p.suffix.lower() not in (".csv", ".parquet"):
             raise OutputError("a table must end in .csv or .parquet", source=str(p))
-    if job.rrd is not None and job.rrd.suffix.lower() != ".rrd":
+    if recording_file(job.rrd) is not None and job.rrd.suffix.lower() != ".rrd":  # type: ignore[union-attr]
         raise OutputError("the Rerun recording must end in .rrd", source=str(job.rrd))
     if job.plot is not None:
-        if job.plot.suffix.lower() != ".png":
-            raise OutputError("the plot of the Pareto front must end in .png", source=str(job.plot))
+        if job.plot.suffix.lower() not in PLOT_SUFFIXES:
+            plot_kind(job.plot)  # the one-line error naming the suffixes
         try:
             import matplotlib  # noqa: F401
         except ImportError:
@@ -1058,11 +1062,14 @@ def run_sweep_job(job: SweepJob, progress: Progress | None = None) -> SweepRepor
             progress.info(f"wrote {path}")
     report = SweepReport(settings, metrics, closed, rows, aggregates, best, ranked_by, ranking, excluded,
                          pareto_metrics, front, front_notes, logs, written, skipped)
-    if job.rrd is not None:
-        progress.stage(f"writing {job.rrd}")
+    if job.rrd is not None or job.live is not None:
+        from ..io.rerun_writer import recording_file
+
+        progress.stage(f"writing {job.rrd or 'to the viewer'}")
         _write_rrd(job, report, grids, plant, params, gains)
-        written.append(job.rrd)
-        progress.info(f"wrote {job.rrd}")
+        if recording_file(job.rrd) is not None:
+            written.append(job.rrd)  # type: ignore[arg-type]
+            progress.info(f"wrote {job.rrd}")
     if job.plot is not None:
         _write_plot(job.plot, report)
         written.append(job.plot)
@@ -1136,12 +1143,12 @@ def _front_data(report: SweepReport) -> list[dict[str, Any]]:
 
 
 def _write_plot(path: Path, report: SweepReport) -> None:
-    from ..io.pareto_plot import FrontPlot, write_front_png
+    from ..io.pareto_plot import FrontPlot, write_front_plot
 
     panels = [FrontPlot(d["title"], d["x_label"], d["y_label"], d["x"], d["y"], d["on_front"], d["labels"])
               for d in _front_data(report)]
     loop = "closed" if report.closed_loop else "open"
-    write_front_png(path, panels, title=f"Pareto front of {len(report.settings)} settings ({loop} loop): "
+    write_front_plot(path, panels, title=f"Pareto front of {len(report.settings)} settings ({loop} loop): "
                                         f"{report.pareto_metrics[0]} against {report.pareto_metrics[1]}")
 
 
@@ -1200,7 +1207,6 @@ def _responses(job: SweepJob, log: Path, plant: Any, params: Any, gains: dict[st
 
 def _write_rrd(job: SweepJob, report: SweepReport, grids: Sequence[GridSpec], plant: Any, params: Any,
                gains: dict[str, float]) -> None:
-    from ..io.atomic import atomic_output
     from ..io.rerun_writer import (
         MEASURED_COLOR,
         SETPOINT_COLOR,
@@ -1210,6 +1216,8 @@ def _write_rrd(job: SweepJob, report: SweepReport, grids: Sequence[GridSpec], pl
         Scatter,
         Series,
         entity_path,
+        is_relative_clock,
+        recording_target,
         robust_range,
         write_recording,
     )
@@ -1292,9 +1300,11 @@ def _write_rrd(job: SweepJob, report: SweepReport, grids: Sequence[GridSpec], pl
     note = (f"Responses of the best {len(chosen)} settings by {report.ranked_by} and of the paper's default "
             f"MCS setting, on the log_time timeline: pick log_time in the time panel's timeline menu "
             f"(the metric tabs use the parameter timelines).")
+    relative = []  # per log overlaid: on a relative clock (a CSV from 0 s); all of them: a duration timeline
     for log in job.logs[:job.overlay_logs]:
         sampled, resp = _responses(job, Path(log), plant, params, gains, chosen)
         t = sampled.grid.t_ns
+        relative.append(is_relative_clock(sampled.grid.origin_ns))
         lname = Path(log).name
         panels = [Panel("note", (_NOTE_PATH,), kind="text")]
         for axis in sampled.setpoints:
@@ -1327,12 +1337,12 @@ def _write_rrd(job: SweepJob, report: SweepReport, grids: Sequence[GridSpec], pl
         shares = (0.25,) + (1.0,) * (len(panels) - 1)
         tabs.append(PanelGroup(f"responses: {lname}", tuple(panels), shares))
 
-    assert job.rrd is not None
-    with atomic_output(job.rrd) as tmp:
-        write_recording(tmp, series, tabs, app_id="mcs-replay-sweep",
+    with recording_target(job.rrd) as target:  # a file of the output set, stdout, or a viewer only
+        write_recording(target, series, tabs, app_id="mcs-replay-sweep",
                         recording_name=f"sweep of {len(report.settings)} settings over {n_logs} logs",
                         texts={_NOTE_PATH: note, _FRONT_NOTE_PATH: _front_text(report)},
-                        timeline=first_timeline or TIMELINE, scatters=scatters)
+                        timeline=first_timeline or TIMELINE, scatters=scatters,
+                        duration=bool(relative) and all(relative), live=job.live)
 
 
 def _grid_names(grids: Sequence[GridSpec]) -> list[str]:

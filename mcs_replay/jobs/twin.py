@@ -84,7 +84,11 @@ class TwinFitJob(Sampling):
     json_out: Path | None = None
     """``--json``: the report."""
     rrd: Path | None = None
-    """``--rrd``: recorded vs twin rate and command on the held-out part."""
+    """``--rrd``: recorded vs twin rate and command on the held-out part (``-``: to stdout)."""
+    live: str | None = None
+    """Stream the recording into a viewer too: ``spawn`` (``--spawn``) or a gRPC address (``--connect``)."""
+    plot: Path | None = None
+    """``--plot``: the same as a picture, ``.png``, ``.svg`` or ``.html`` (matplotlib)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -282,8 +286,10 @@ def run_twin_fit_job(job: TwinFitJob, *, progress: Progress | None = None) -> Tw
         If a stream is missing, the log holds no flight, or too little of it to fit and validate.
     """
     from ..controllers.px4_rate import gains_from_px4
-    from ..io.atomic import OutputPath, atomic_output, check_outputs
+    from ..io.atomic import OutputPath, atomic_output, check_outputs, output_set
+    from ..io.plot_writer import PLOT_SUFFIXES
     from ..io.readers import log_info, numeric_fields, read_log_params, read_signals
+    from ..io.rerun_writer import recording_file
     from ..sim.registry import get_plant, load_plant_params
 
     progress = progress or NullProgress()
@@ -295,7 +301,8 @@ def run_twin_fit_job(job: TwinFitJob, *, progress: Progress | None = None) -> Tw
                         where="--holdout")
     check_outputs([OutputPath(job.out, "-o", (".toml",), "the twin"),
                    OutputPath(job.json_out, "--json", (".json",), "the report"),
-                   OutputPath(job.rrd, "--rrd", (".rrd",), "the Rerun recording")], [job.log])
+                   OutputPath(recording_file(job.rrd), "--rrd", (".rrd",), "the Rerun recording"),
+                   OutputPath(job.plot, "--plot", PLOT_SUFFIXES, "the plot")], [job.log])
     plant = get_plant("quadrotor-rate")
     base: RateTwinParams = load_plant_params(plant, job.plant_params)
     progress.stage(f"reading {job.log}")
@@ -399,27 +406,32 @@ def run_twin_fit_job(job: TwinFitJob, *, progress: Progress | None = None) -> Tw
         warnings.warn(McsReplayWarning(f"{job.log}: {note}"), stacklevel=2)
     for problem in result.problems:
         warnings.warn(McsReplayWarning(f"poor fit of {job.log}: {problem}"), stacklevel=2)
-    writes = []
-    if job.out is not None:
-        writes.append((job.out, lambda p: p.write_text(twin_toml(result, source=job.log.name))))
-    if job.json_out is not None:
-        writes.append((job.json_out, lambda p: p.write_text(twin_json(result, source=job.log.name))))
-    if job.rrd is not None:
-        writes.append((job.rrd, lambda p: _write_rrd(p, result, h0, job.log.name)))
-    _write_all(writes, atomic_output)
-    for p, _ in writes:
+    written: list[Path] = []
+    with output_set():  # every output complete, then renamed together (or none)
+        for path, text in ((job.out, lambda: twin_toml(result, source=job.log.name)),
+                           (job.json_out, lambda: twin_json(result, source=job.log.name))):
+            if path is not None:
+                with atomic_output(path) as tmp:
+                    tmp.write_text(text())
+                written.append(path)
+        if job.rrd is not None or job.live is not None or job.plot is not None:
+            held_out = _held_out(result, h0)
+            title = f"twin of {job.log.name}: held-out part"
+            if job.rrd is not None or job.live is not None:
+                from ..io.rerun_writer import recording_target, write_twin_rrd
+
+                progress.stage(f"writing {job.rrd or 'to the viewer'}")
+                with recording_target(job.rrd) as target:  # a file of the set, stdout, or a viewer only
+                    write_twin_rrd(target, held_out, title=title, start_ns=result.start_ns, live=job.live)
+                if recording_file(job.rrd) is not None:
+                    written.append(job.rrd)  # type: ignore[arg-type]
+            if job.plot is not None:
+                progress.stage(f"drawing {job.plot}")
+                _write_plot(job.plot, held_out, title)
+                written.append(job.plot)
+    for p in written:
         progress.info(f"wrote {p}")
     return result
-
-
-def _write_all(writes: Sequence[tuple[Path, Any]], atomic_output: Any) -> None:
-    """Write every output to its temporary; rename them only when all are complete."""
-    from contextlib import ExitStack
-
-    with ExitStack() as stack:
-        for path, write in writes:
-            tmp = stack.enter_context(atomic_output(path))
-            write(tmp)
 
 
 def _num(v: float) -> str:
@@ -515,9 +527,9 @@ def twin_json(result: TwinFit, source: str = "") -> str:
                       indent=2) + "\n"
 
 
-def _write_rrd(path: Path, result: TwinFit, h0: float, name: str) -> None:
-    from ..io.rerun_writer import write_twin_rrd
-
+def _held_out(result: TwinFit, h0: float) -> dict[str, dict[str, tuple[np.ndarray, np.ndarray]]]:
+    """Axis -> name (``setpoint``, ``recorded rate``, ``twin rate``, ``recorded command``, ``twin command``)
+    -> ``(t_s, values)`` on the held-out part: s from the log's start; rad/s or unit command."""
     series: dict[str, dict[str, tuple[np.ndarray, np.ndarray]]] = {}
     for a in result.axes:
         d = result.data[a.axis]
@@ -531,4 +543,28 @@ def _write_rrd(path: Path, result: TwinFit, h0: float, name: str) -> None:
             s["recorded command"] = (d.command_t[ch], d.command[ch])
             s["twin command"] = (d.command_t[ch], u[ch])
         series[a.axis] = s
-    write_twin_rrd(path, series, title=f"twin of {name}: held-out part", start_ns=result.start_ns)
+    return series
+
+
+_PLOT_COLORS = {"setpoint": (150, 150, 150), "recorded": (31, 119, 180), "twin": (255, 127, 14)}
+
+
+def _write_plot(path: Path, held_out: Mapping[str, Mapping[str, tuple[np.ndarray, np.ndarray]]],
+                title: str) -> None:
+    """Per axis a panel of the rates (setpoint, recorded, twin; rad/s) and one of the commands (recorded,
+    twin; unit command), on the held-out part."""
+    from ..io.atomic import atomic_output
+    from ..io.plot_writer import Line, PlotPanel, write_plot
+
+    panels = []
+    for axis, named in held_out.items():
+        for kind, unit in (("rate", "rad/s"), ("command", "unit command")):
+            lines = [Line(name, t, v, _PLOT_COLORS[name.split()[0]], step=name == "setpoint",
+                          dashed=name.startswith("recorded"))
+                     for name, (t, v) in named.items()
+                     if name.endswith(kind) or (kind == "rate" and name == "setpoint")]
+            if lines:
+                panels.append(PlotPanel(f"{axis} {kind}: recorded and twin (held-out part, body frame of the "
+                                        "log)", f"{axis} {kind} [{unit}]", lines))
+    with atomic_output(path) as tmp:
+        write_plot(tmp, panels, title=title, suffix=path.suffix)
