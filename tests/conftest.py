@@ -5,10 +5,12 @@ The logs the tests build, and readers of the MCAP files the commands write, are 
 
 from __future__ import annotations
 
+import contextlib
 import importlib.util
 import os
 import subprocess
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 from types import ModuleType
 
@@ -76,6 +78,106 @@ def verify_rrd(path: Path) -> None:
     """``rerun rrd verify``: the recording at ``path`` is one the viewer reads."""
     proc = subprocess.run([str(RERUN), "rrd", "verify", str(path)], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
+
+
+def verify_rrd_stream(data: bytes) -> None:
+    """``rerun rrd verify`` reading ``data`` from stdin, as ``| rerun -`` reads it (one recording or several
+    one after the other)."""
+    proc = subprocess.run([str(RERUN), "rrd", "verify"], input=data, capture_output=True)
+    assert proc.returncode == 0, proc.stderr.decode()
+
+
+def log_time_types(path: Path) -> set[str]:
+    """The kinds of the ``log_time`` timeline in a recording: ``duration``, ``timestamp`` (or another)."""
+    import pyarrow as pa
+    from rerun.chunk import RrdReader
+
+    kinds = set()
+    for chunk in RrdReader(path).stream():
+        rb = chunk.to_record_batch()
+        if "log_time" in rb.schema.names:
+            t = rb.schema.field("log_time").type
+            kinds.add("duration" if pa.types.is_duration(t) else "timestamp" if pa.types.is_timestamp(t) else
+                      str(t))
+    return kinds
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@contextlib.contextmanager
+def rerun_receiver(tmp_path: Path) -> Iterator[tuple[str, Path]]:
+    """Rerun's own headless receiver (``rerun --port P --save FILE``): yields its address for ``--connect``
+    and the file it saves what it receives to (complete once the block has ended)."""
+    import signal
+    import time
+
+    if not RERUN.exists():
+        pytest.skip("the rerun binary is not installed beside this Python")
+    port, saved = _free_port(), tmp_path / "received.rrd"
+    log = tmp_path / "receiver.log"
+    with log.open("w") as f:
+        receiver = subprocess.Popen([str(RERUN), "--port", str(port), "--save", str(saved)], stdout=f,
+                                    stderr=subprocess.STDOUT)
+    try:
+        deadline = time.monotonic() + 120  # waits for a condition (the receiver listening), not a guess
+        while "Listening for gRPC connections" not in log.read_text():
+            assert receiver.poll() is None and time.monotonic() < deadline, log.read_text()
+            time.sleep(0.05)
+        yield f"rerun+http://127.0.0.1:{port}/proxy", saved
+    finally:
+        receiver.send_signal(signal.SIGINT)
+        receiver.wait(timeout=60)
+
+
+def received_entities(saved: Path) -> set[str]:
+    """The entity paths in what :func:`rerun_receiver` saved."""
+    import warnings
+
+    from rerun.chunk import RrdReader
+
+    with warnings.catch_warnings():  # the receiver, stopped with Ctrl-C, may write no footer
+        warnings.simplefilter("ignore")
+        return {c.entity_path for c in RrdReader(saved).stream()}
+
+
+@pytest.fixture
+def sdk_edge(monkeypatch: pytest.MonkeyPatch) -> dict[str, list]:
+    """The Rerun SDK's network edge, recorded instead of used: spawn, the sinks."""
+    import rerun as rr
+
+    calls: dict[str, list] = {"spawn": [], "sinks": [], "grpc": []}
+    monkeypatch.setattr(rr.RecordingStream, "spawn", lambda self, **kw: calls["spawn"].append(kw))
+    monkeypatch.setattr(rr.RecordingStream, "set_sinks",
+                        lambda self, *sinks, default_blueprint=None: calls["sinks"].append(
+                            (sinks, default_blueprint)))
+
+    class Grpc:
+        def __init__(self, url=None):
+            calls["grpc"].append(url)
+
+    monkeypatch.setattr(rr, "GrpcSink", Grpc)
+    return calls
+
+
+@pytest.fixture
+def no_reading(monkeypatch: pytest.MonkeyPatch) -> list[str]:
+    """The readers, replaced by one that records the call and fails: the preflight must stop first."""
+    import mcs_replay.io.readers as readers
+
+    calls: list[str] = []
+
+    def refuse(path, *_a, **_k):
+        calls.append(str(path))
+        raise AssertionError(f"the log {path} was read before the preflight refused the job")
+
+    monkeypatch.setattr(readers, "read_signals", refuse)
+    return calls
 
 
 def load_sample_generator() -> ModuleType:

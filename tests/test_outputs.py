@@ -11,7 +11,6 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import warnings
 from pathlib import Path
 
 import pandas as pd
@@ -31,26 +30,11 @@ from mcs_replay.jobs.preflight import (
     parse_bytes,
 )
 
-from .conftest import SAMPLES, assert_one_line_error, cli_in_process
+from .conftest import SAMPLES, assert_one_line_error, cli_in_process, log_time_types
 
 HELI = SAMPLES / "helicopter_telemetry.csv"
 JOY = SAMPLES / "joystick_session.mcap"
 HOPS = SAMPLES / "px4_quad_hops.ulg"
-
-
-@pytest.fixture
-def no_reading(monkeypatch: pytest.MonkeyPatch) -> list[str]:
-    """The readers, replaced by one that records the call and fails: the preflight must stop first."""
-    import mcs_replay.io.readers as readers
-
-    calls: list[str] = []
-
-    def refuse(path, *_a, **_k):
-        calls.append(str(path))
-        raise AssertionError(f"the log {path} was read before the preflight refused the job")
-
-    monkeypatch.setattr(readers, "read_signals", refuse)
-    return calls
 
 
 @pytest.fixture
@@ -474,34 +458,20 @@ def test_the_commands_preflight_for_sweep_tune_fit(tmp_path, no_reading):
 # time as users think of it
 
 
-def _log_time_types(path: Path) -> set[str]:
-    import pyarrow as pa
-    from rerun.chunk import RrdReader
-
-    kinds = set()
-    for chunk in RrdReader(path).stream():
-        rb = chunk.to_record_batch()
-        if "log_time" in rb.schema.names:
-            t = rb.schema.field("log_time").type
-            kinds.add("duration" if pa.types.is_duration(t) else "timestamp" if pa.types.is_timestamp(t) else
-                      str(t))
-    return kinds
-
-
 def test_relative_times_on_a_duration_timeline_wall_clock_kept(capsys, tmp_path):
     """A CSV from 0 s showed as dates in 1970: its timeline is a duration; a wall-clock MCAP keeps dates."""
     code, _, err = cli_in_process(capsys, "filter", str(HELI), "-s", "setpoint", "-f", "mcs", "--rrd",
                                   str(tmp_path / "csv.rrd"))
     assert code == 0, err
-    assert _log_time_types(tmp_path / "csv.rrd") == {"duration"}
+    assert log_time_types(tmp_path / "csv.rrd") == {"duration"}
     code, _, err = cli_in_process(capsys, "replay", str(HELI), "-s", "setpoint", "-m", "angle", "--plant",
                                   "helicopter", "--rrd", str(tmp_path / "replay.rrd"))
     assert code == 0, err
-    assert _log_time_types(tmp_path / "replay.rrd") == {"duration"}
+    assert log_time_types(tmp_path / "replay.rrd") == {"duration"}
     code, _, err = cli_in_process(capsys, "filter", str(JOY), "-s", "roll=/joy.axes[0]", "-f", "mcs", "--rrd",
                                   str(tmp_path / "mcap.rrd"))
     assert code == 0, err
-    assert _log_time_types(tmp_path / "mcap.rrd") == {"timestamp"}
+    assert log_time_types(tmp_path / "mcap.rrd") == {"timestamp"}
 
 
 def test_is_relative_clock_known_answers():
@@ -531,68 +501,20 @@ def test_rrd_to_stdout_is_a_valid_recording_and_the_tables_go_to_stderr(tmp_path
     assert list(tmp_path.iterdir()) == [out]
 
 
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def test_connect_streams_into_a_headless_receiver(tmp_path):
     """`--connect ADDR` against Rerun's own headless receiver (`rerun --port P --save FILE`)."""
-    import signal
     import subprocess
     import sys
-    import time
 
-    from rerun.chunk import RrdReader
+    from .conftest import received_entities, rerun_receiver
 
-    from .conftest import RERUN
-
-    if not RERUN.exists():
-        pytest.skip("the rerun binary is not installed beside this Python")
-    port, saved = _free_port(), tmp_path / "received.rrd"
-    log = tmp_path / "receiver.log"
-    with log.open("w") as f:
-        receiver = subprocess.Popen([str(RERUN), "--port", str(port), "--save", str(saved)], stdout=f,
-                                    stderr=subprocess.STDOUT)
-    try:
-        deadline = time.monotonic() + 120  # waits for a condition (the receiver listening), not a guess
-        while "Listening for gRPC connections" not in log.read_text():
-            assert receiver.poll() is None and time.monotonic() < deadline, log.read_text()
-            time.sleep(0.05)
+    with rerun_receiver(tmp_path) as (address, saved):
         proc = subprocess.run([sys.executable, "-m", "mcs_replay", "filter", str(HELI), "-s", "setpoint",
-                               "-f", "mcs", "--connect", f"rerun+http://127.0.0.1:{port}/proxy", "-q"],
+                               "-f", "mcs", "--connect", address, "-q"],
                               capture_output=True, text=True, timeout=300)
         assert proc.returncode == 0, proc.stderr
-    finally:
-        receiver.send_signal(signal.SIGINT)
-        receiver.wait(timeout=60)
-    with warnings.catch_warnings():  # the receiver, stopped with Ctrl-C, may write no footer
-        warnings.simplefilter("ignore")
-        entities = {c.entity_path for c in RrdReader(saved).stream()}
-    assert {"/setpoint/setpoint", "/setpoint/mcs/q", "/setpoint/mcs/qd"} <= entities
-    assert {p.name for p in tmp_path.iterdir()} == {saved.name, log.name}  # no file of ours
-
-
-@pytest.fixture
-def sdk_edge(monkeypatch: pytest.MonkeyPatch) -> dict[str, list]:
-    """The Rerun SDK's network edge, recorded instead of used: spawn, the sinks."""
-    import rerun as rr
-
-    calls: dict[str, list] = {"spawn": [], "sinks": [], "grpc": []}
-    monkeypatch.setattr(rr.RecordingStream, "spawn", lambda self, **kw: calls["spawn"].append(kw))
-    monkeypatch.setattr(rr.RecordingStream, "set_sinks",
-                        lambda self, *sinks, default_blueprint=None: calls["sinks"].append(
-                            (sinks, default_blueprint)))
-
-    class Grpc:
-        def __init__(self, url=None):
-            calls["grpc"].append(url)
-
-    monkeypatch.setattr(rr, "GrpcSink", Grpc)
-    return calls
+    assert {"/setpoint/setpoint", "/setpoint/mcs/q", "/setpoint/mcs/qd"} <= received_entities(saved)
+    assert {p.name for p in tmp_path.iterdir()} == {saved.name, "receiver.log"}  # no file of ours
 
 
 def test_spawn_starts_a_viewer_and_streams_with_the_blueprint(capsys, tmp_path, sdk_edge):

@@ -240,10 +240,10 @@ def test_matplotlib_is_imported_only_for_a_plot():
     assert done.returncode == 0, done.stderr
 
 
-def test_plot_must_be_a_png(capsys, tmp_path):
+def test_plot_must_be_a_picture(capsys, tmp_path):
     code, _, err = cli(capsys, "sweep", str(HOPS), "-s", "roll=vehicle_rates_setpoint.roll", "-f", "mcs",
                        "--plot", str(tmp_path / "front.jpg"))
-    assert code == 2 and "must end in .png" in err
+    assert code == 2 and "must end in .png or .svg or .html" in err
 
 
 # --------------------------------------------------------------------------------------------------

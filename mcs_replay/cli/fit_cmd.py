@@ -148,6 +148,13 @@ def fit(
     _print_fit(log.name, result)
 
 
+def _line(out: Any, text: str) -> None:
+    """One line on the tables' console (stdout, or stderr when stdout carries the recording: --rrd -)."""
+    from rich.text import Text
+
+    out.print(Text(text))
+
+
 def _print_twin(title: str, r: Any) -> None:
     from rich.table import Table
     from rich.text import Text
@@ -167,15 +174,15 @@ def _print_twin(title: str, r: Any) -> None:
                       Text(fmt(a.nrmse_holdout, 3)), Text(fmt(a.baseline_r2_holdout, 3)),
                       Text(fmt(1e3 * a.baseline_delay_s, 3)), Text("yes" if a.beats_baseline else "NO"))
     out.print(table)
-    typer.echo(f"controller: {r.params.controller}; flight from {r.segment_reason}; "
+    _line(out, f"controller: {r.params.controller}; flight from {r.segment_reason}; "
                "body frame of the log (FRD)")
     for a in r.axes:
         if not a.command_used:
-            typer.echo(f"{a.axis}: fitted on the rate alone (the log has no torque command)")
+            _line(out, f"{a.axis}: fitted on the rate alone (the log has no torque command)")
     for note in r.notes:
-        typer.echo(f"note: {note}")
+        _line(out, f"note: {note}")
     for problem in r.problems:
-        typer.echo(f"POOR FIT: {problem}")
+        _line(out, f"POOR FIT: {problem}")
 
 
 def _print_fit(title: str, r: Any) -> None:
@@ -198,11 +205,11 @@ def _print_fit(title: str, r: Any) -> None:
     for name, (before, after) in r.combinations.items():
         combos.add_row(Text(name), Text(fmt(before, 6)), Text(fmt(after, 6)))
     out.print(combos)
-    typer.echo(f"residual RMS {r.rms:.4g} ({r.rms_lsb:.3g} LSB), R² {r.r2:.6f}; "
+    _line(out, f"residual RMS {r.rms:.4g} ({r.rms_lsb:.3g} LSB), R² {r.r2:.6f}; "
                f"initial motor speed {r.initial_motor_speed:.4g} rad/s; {r.nfev} evaluations; {r.message}")
     for a, b, c in r.correlated:
-        typer.echo(f"warning: {a} and {b} are not told apart (correlation {c:+.4f}); hold one of them")
+        _line(out, f"warning: {a} and {b} are not told apart (correlation {c:+.4f}); hold one of them")
     for n, note in r.stderr_notes.items():
-        typer.echo(f"{n}: standard error unavailable: {note}")
+        _line(out, f"{n}: standard error unavailable: {note}")
     for problem in r.problems:
-        typer.echo(f"POOR FIT: {problem}")
+        _line(out, f"POOR FIT: {problem}")
