@@ -234,7 +234,12 @@ def test_a_failing_plot_leaves_none_of_the_outputs(capsys, tmp_path, monkeypatch
                                   str(tmp_path / "r.rrd"), "--plot", str(tmp_path / "p.svg"), "-q")
     assert_one_line_error(code, err, "p.svg", "No space left")
     assert before.read_text() == "the previous run's\n"  # untouched
-    assert sorted(p.name for p in tmp_path.iterdir()) == [first[1]]  # no recording, no picture, no temporary
+    left = sorted(p.name for p in tmp_path.iterdir())
+    if which == "sweep":  # the work itself is kept, said, for a --resume that only writes
+        assert left == [first[1], f"{first[1]}.results"]
+        assert f"rerun with --resume {tmp_path / 't.csv.results'}" in err
+    else:
+        assert left == [first[1]]  # no recording, no picture, no temporary
 
 
 # ---------------------------------------------------------------------------------------------------

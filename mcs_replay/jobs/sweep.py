@@ -1184,10 +1184,7 @@ def run_sweep_job(job: SweepJob, progress: Progress | None = None) -> SweepRepor
                                 lambda n: advance(n) if advance is not None else None, failed, job.keep_going,
                                 store, stored)
         except BaseException:
-            if store is not None and store.written:
-                warnings.warn(McsReplayWarning(
-                    f"{store.written} finished piece{'s' if store.written != 1 else ''} of this run kept in "
-                    f"{folder}: rerun with --resume {folder} to compute only the rest"), stacklevel=2)
+            _say_kept(store, folder)
             raise
         finally:
             _sampled_logs.clear()  # this process's cache (inline: the client's)
@@ -1223,28 +1220,40 @@ def run_sweep_job(job: SweepJob, progress: Progress | None = None) -> SweepRepor
     for a in aggregates:
         a.pop("gains_text", None)
     written: list[Path] = []
-    for path, data in ((job.table, rows), (job.summary, aggregates)):
-        if path is not None:
-            _write_table(path, data, metrics)
-            written.append(path)
-            progress.info(f"wrote {path}")
-    report = SweepReport(settings, metrics, closed, rows, aggregates, best, ranked_by, ranking, excluded,
-                         pareto_metrics, front, front_notes, logs, written, skipped)
-    if job.rrd is not None or job.live is not None:
-        from ..io.rerun_writer import recording_file
+    try:
+        for path, data in ((job.table, rows), (job.summary, aggregates)):
+            if path is not None:
+                _write_table(path, data, metrics)
+                written.append(path)
+                progress.info(f"wrote {path}")
+        report = SweepReport(settings, metrics, closed, rows, aggregates, best, ranked_by, ranking, excluded,
+                             pareto_metrics, front, front_notes, logs, written, skipped)
+        if job.rrd is not None or job.live is not None:
+            from ..io.rerun_writer import recording_file
 
-        progress.stage(f"writing {job.rrd or 'to the viewer'}")
-        _write_rrd(job, report, grids, plant, params, gains)
-        if recording_file(job.rrd) is not None:
-            written.append(job.rrd)  # type: ignore[arg-type]
-            progress.info(f"wrote {job.rrd}")
-    if job.plot is not None:
-        _write_plot(job.plot, report)
-        written.append(job.plot)
-        progress.info(f"wrote {job.plot}")
+            progress.stage(f"writing {job.rrd or 'to the viewer'}")
+            _write_rrd(job, report, grids, plant, params, gains)
+            if recording_file(job.rrd) is not None:
+                written.append(job.rrd)  # type: ignore[arg-type]
+                progress.info(f"wrote {job.rrd}")
+        if job.plot is not None:
+            _write_plot(job.plot, report)
+            written.append(job.plot)
+            progress.info(f"wrote {job.plot}")
+    except BaseException:
+        _say_kept(store, folder)  # the work is done: a rerun with --resume only writes
+        raise
     if store is not None and not kept:
         store.remove()  # the run's own: every output is written (the user's --resume folder is kept)
     return report
+
+
+def _say_kept(store: Any, folder: Any) -> None:
+    """Warn that a failed run's finished pieces are kept, and how to use them."""
+    if store is not None and store.written:
+        warnings.warn(McsReplayWarning(
+            f"{store.written} finished piece{'s' if store.written != 1 else ''} of this run kept in "
+            f"{folder}: rerun with --resume {folder} to compute only the rest"), stacklevel=3)
 
 
 _ID_COLUMNS = ("log", "setting", "filter", "axis")
