@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, NamedTuple
 
@@ -38,8 +38,12 @@ if TYPE_CHECKING:  # scoring takes a batch; the metrics import no simulation at 
     from .sim import SimBatch
 
 __all__ = [
+    "CHOICES",
     "DEFAULT_DETECTION",
     "METRICS",
+    "NOISE_PROBE",
+    "QUIET_RANGE",
+    "REFERENCE_SMOOTH_S",
     "Metric",
     "Scores",
     "Step",
@@ -48,10 +52,13 @@ __all__ = [
     "best_lag",
     "closed_loop_metrics",
     "detect_steps",
+    "measured_noise_gains",
     "open_loop_summary",
     "overshoot_pct",
     "parse_step_detection",
+    "quiet_setpoint",
     "r2_against",
+    "reference_derivative",
     "rms",
     "score_batch",
     "scored_signals",
@@ -183,6 +190,141 @@ def _lag_errors(x: np.ndarray, q: np.ndarray, lmax: int) -> np.ndarray:
     if np.any(est[outside] - bound[outside] <= lowest) or int(np.argmin(err)) not in set(candidates.tolist()):
         return np.array([_lag_error(x, q, lag) for lag in range(lmax + 1)])
     return err
+
+
+# --------------------------------------------------------------------------------------------------
+# Scoring references: what a generator's q̇ is judged against, and which setpoints say nothing
+# --------------------------------------------------------------------------------------------------
+
+REFERENCE_SMOOTH_S = 0.02
+"""The least standard deviation, s, of the Gaussian smoothing a setpoint (:func:`reference_derivative`)."""
+
+QUIET_RANGE = 1e-6
+"""A setpoint whose range (max - min over the ticks) is at most this, in its own unit, is quiet."""
+
+CHOICES: tuple[str, ...] = (
+    "The reference derivative that every generator's q̇ is scored against (lag_qd_s, rms_error_qd) is the "
+    "central difference of the setpoint smoothed by a zero-phase (non-causal, symmetric) Gaussian of "
+    "standard deviation σ = max(REFERENCE_SMOOTH_S = 0.02 s, the setpoint's median sample interval, "
+    "2 h0), edges held (scipy.ndimage.gaussian_filter1d, mode 'nearest', truncated at 4 σ). It is used "
+    "only for scoring: no causal generator can reproduce it, so no generator's q̇ lag or error is 0 by "
+    "construction, and a staircase setpoint (a 20 Hz setpoint held on 250 Hz ticks) is smoothed over at "
+    "least one of its own samples, so its steps do not count as spikes of velocity.",
+    "The q̇ lag is metrics.best_lag of q̇ against that reference derivative (the same search as q's lag "
+    "against the setpoint); the q̇ error is the RMS over the ticks of q̇ minus the reference derivative.",
+    "The noise gain of an output (q, q̇, q̈) is its standard deviation per standard deviation of white "
+    "noise added to the setpoint, one independent sample per tick, in steady state. For a linear "
+    "generator it is the H2 norm of the output's impulse response (filters.batch.noise_gains, exact); "
+    "for the others (levant, ruckig) it is measured: the generator is run on the setpoint and on the "
+    "setpoint plus seeded Gaussian noise of standard deviation NOISE_PROBE (1e-3) times the setpoint's "
+    "standard deviation, and the gain is the standard deviation of the difference of the outputs over "
+    "the realised noise's; a nonlinear generator's gain depends on that amplitude.",
+    "A setpoint is quiet (reported, and left out of every aggregate) when its range over the ticks is at "
+    "most QUIET_RANGE (1e-6 of its unit): a roll setpoint that is 0 for the whole flight scores every "
+    "generator 0 and says nothing about any of them.",
+    "A generator whose q is the setpoint itself by construction (fd, bd: q = x) has q's lag and tracking "
+    "error 0 whatever the setpoint: those two metrics do not rank it (pareto.not_meaningful); its q̇ is "
+    "scored like every other generator's.",
+)
+"""Every choice the comparable metrics needed that the paper does not make (for the docs and reports)."""
+
+
+def reference_derivative(x: np.ndarray, h0: float, sample_interval_s: float = 0.0) -> np.ndarray:
+    """The derivative every generator's q̇ is scored against: of the zero-phase smoothed setpoint.
+
+    Non-causal (it looks ahead as far as it looks back): used only for scoring, never
+    fed to anything (:data:`CHOICES`).
+
+    Parameters
+    ----------
+    x : numpy.ndarray
+        Shape (n,): the setpoint held at each tick, unit x.
+    h0 : float
+        The tick period, s.
+    sample_interval_s : float
+        The setpoint's own median sample interval, s (0: unknown); the smoothing is at least this wide.
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape (n,), x/s: ``d/dt`` of ``x`` smoothed by a Gaussian of standard deviation
+        ``max(REFERENCE_SMOOTH_S, sample_interval_s, 2 h0)`` (central differences, one-sided at the ends).
+    """
+    from scipy.ndimage import gaussian_filter1d
+
+    x = np.asarray(x, dtype=np.float64)
+    if x.size < 2:
+        return np.zeros_like(x)
+    sigma_s = max(REFERENCE_SMOOTH_S, float(sample_interval_s) if math.isfinite(sample_interval_s) else 0.0,
+                  2.0 * h0)
+    smooth = gaussian_filter1d(x, sigma_s / h0, mode="nearest", truncate=4.0)
+    return np.gradient(smooth, h0)
+
+
+def quiet_setpoint(x: np.ndarray, quiet_range: float = QUIET_RANGE) -> str:
+    """Why a setpoint says nothing about a generator (constant, or within ``quiet_range``), or ``""``.
+
+    Parameters
+    ----------
+    x : numpy.ndarray
+        Shape (n,): the setpoint held at each tick, unit x.
+    quiet_range : float
+        The largest range, in x, that counts as quiet.
+
+    Returns
+    -------
+    str
+        ``"constant (0 at every tick)"``, ``"quiet (range 3e-08 <= 1e-06)"``, ``"no finite value"``;
+        ``""`` when the setpoint moves.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    ok = x[np.isfinite(x)]
+    if not ok.size:
+        return "no finite value"
+    span = float(np.ptp(ok))
+    if span == 0.0:
+        return f"constant ({float(ok[0]):.6g} at every tick)"
+    if span <= quiet_range:
+        return f"quiet (range {span:.3g} <= {quiet_range:.3g})"
+    return ""
+
+
+NOISE_PROBE = 1e-3
+"""The measured noise gain's probe: white noise of this fraction of the setpoint's standard deviation."""
+
+
+def measured_noise_gains(run: Callable[[np.ndarray], Sequence[np.ndarray]], x: np.ndarray, *,
+                         seed: int = 0, probe: float = NOISE_PROBE) -> np.ndarray:
+    """The noise gains of a generator without a linear form, measured (:data:`CHOICES`).
+
+    Parameters
+    ----------
+    run : callable
+        ``run(x) -> (q, qd, qdd)``: the generator over a setpoint, each of shape (n,).
+    x : numpy.ndarray
+        Shape (n,): the setpoint held at each tick, unit x.
+    seed : int
+        The seed of the probe's noise (the result is reproducible).
+    probe : float
+        The probe's standard deviation, as a fraction of the setpoint's (of 1 x for a constant one).
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape (3,): std of the change of q (-), q̇ (1/s) and q̈ (1/s²) per std (x) of the noise
+        added; NaN for fewer than 3 ticks or a run that is not finite.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    if x.size < 3:
+        return np.full(3, np.nan)
+    scale = float(np.std(x))
+    noise = np.random.default_rng(seed).standard_normal(x.size) * probe * (scale if scale > 0 else 1.0)
+    clean = run(x)
+    noisy = run(x + noise)
+    sigma = float(np.std(noise))
+    out = np.array([float(np.std(np.asarray(b, np.float64) - np.asarray(a, np.float64))) / sigma
+                    for a, b in zip(clean, noisy, strict=True)])
+    return np.where(np.isfinite(out), out, np.nan)
 
 
 def step_indices(x: np.ndarray, rel_threshold: float = 0.1) -> np.ndarray:

@@ -29,11 +29,18 @@ A second, declared rule (:func:`declared_not_meaningful`): ``mcs`` at ``h0/h > 0
 the factor 6 - 12 h0/h of eq. 21 is negative, so q̈ has the sign opposite to the
 spline's pull toward the setpoint; its metrics are not those of an acceleration.
 
+A third rule (:func:`passes_setpoint`): a generator whose q *is* the setpoint by
+construction (``fd``, ``bd``: ``D_q = 1`` and every ``C_q A^k B = 0``) has a q lag
+and a q tracking error of 0 whatever the log; ``lag_s`` and ``rms_error`` then
+measure the formula q = x, and would make it "win" both. They do not rank it
+(:data:`PASSTHROUGH_METRICS`); its q̇ is judged like every other generator's
+(``lag_qd_s``, ``rms_error_qd`` against the reference derivative of
+:func:`mcs_replay.metrics.reference_derivative`, ``noise_gain_qd``), and so is the
+roughness of its q (``rms_d2q``) and the noise it passes (``noise_gain_q`` = 1).
+
 Generators without a linear form (``levant``, ``ruckig``) are not checked by the
-first rule: their derivatives are states of their own integrators and depend on
-the setpoint. A metric of q itself (the lag, the tracking error, the second
-difference of q) is never excluded: a generator that passes q = x (``fd``,
-``bd``) really has no lag.
+first and third rules: their outputs are states of their own integrators and
+depend on the setpoint.
 
 These are different from the *undefined* values of :mod:`mcs_replay.metrics`
 (a NaN with its reason: no step in the setpoint, no command): those are the
@@ -60,12 +67,14 @@ from .filters import FilterDef, LinearForm
 __all__ = [
     "BOUND_TOL",
     "OUTPUT_OF_METRIC",
+    "PASSTHROUGH_METRICS",
     "ZERO_TOL",
     "at_bounds",
     "constant_outputs",
     "declared_not_meaningful",
     "not_meaningful",
     "pareto_front",
+    "passes_setpoint",
 ]
 
 ZERO_TOL = 1e-9
@@ -77,13 +86,42 @@ _EARLY = 8
 _SYMBOL = {"q": "q", "qd": "q̇", "qdd": "q̈"}
 
 OUTPUT_OF_METRIC: dict[str, str] = {
+    "lag_qd_s": "qd", "rms_error_qd": "qd",
     "rms_qd": "qd", "peak_qd": "qd", "noise_gain_qd": "qd",
     "rms_qdd": "qdd", "peak_qdd": "qdd", "rms_jerk": "qdd", "noise_gain_qdd": "qdd",
 }
 """The open-loop metrics that measure one of the generator's own derivative outputs, and which.
 
 The others (``lag_s``, ``rms_error``, ``noise_gain_q``, ``rms_d2q``) measure q, which
-every generator computes from the setpoint, so no rule excludes them."""
+every generator computes from the setpoint, so the first two rules exclude none of them."""
+
+PASSTHROUGH_METRICS = ("lag_s", "rms_error")
+"""The metrics of q that are 0 by construction when q is the setpoint itself (:func:`passes_setpoint`)."""
+
+
+def passes_setpoint(form: LinearForm, tol: float = ZERO_TOL) -> bool:
+    """Whether a linear generator's q is its input itself, whatever the input (``D_q = 1``, no dynamics in q).
+
+    Parameters
+    ----------
+    form : LinearForm
+        The generator's recursion.
+    tol : float
+        How close ``D_q`` must be to 1, and the Markov parameters ``C_q A^k B`` to 0.
+
+    Returns
+    -------
+    bool
+        True for ``fd`` and ``bd`` (q = x at every tick).
+    """
+    if abs(float(form.D[0]) - 1.0) > tol:
+        return False
+    v = np.asarray(form.B, dtype=np.float64)
+    for _ in range(form.order):
+        if abs(float(form.C[0] @ v)) > tol:
+            return False
+        v = form.A @ v
+    return True
 
 
 def constant_outputs(form: LinearForm, h0: float, tol: float = ZERO_TOL) -> list[str]:
@@ -150,7 +188,7 @@ def declared_not_meaningful(name: str, resolved: Mapping[str, Any]) -> dict[str,
 
 def not_meaningful(fdef: FilterDef, params: Mapping[str, Any], h0: float,
                    metrics: list[str] | tuple[str, ...] | None = None) -> dict[str, str]:
-    """The metrics that do not rank a setting, with why (module docstring's two rules).
+    """The metrics that do not rank a setting, with why (the module docstring's three rules).
 
     Parameters
     ----------
@@ -161,13 +199,14 @@ def not_meaningful(fdef: FilterDef, params: Mapping[str, Any], h0: float,
     h0 : float
         The tick period, s.
     metrics : sequence of str, optional
-        The metric names to consider; default every key of :data:`OUTPUT_OF_METRIC`.
+        The metric names to consider (default: see Returns).
 
     Returns
     -------
     dict
         Metric name -> reason, e.g. ``{"rms_qdd": "q̈ is identically zero by construction ..."}``;
-        empty when every metric is meaningful.
+        empty when every metric is meaningful. ``metrics`` default: every key of
+        :data:`OUTPUT_OF_METRIC` and :data:`PASSTHROUGH_METRICS`.
     """
     why: dict[str, str] = {}
     with warnings.catch_warnings():
@@ -183,8 +222,16 @@ def not_meaningful(fdef: FilterDef, params: Mapping[str, Any], h0: float,
                       "the factor 6 - 12 h0/h of the paper's eq. 21 vanishes, whatever the setpoint")
     for out, reason in declared_not_meaningful(fdef.name, resolved).items():
         why.setdefault(out, reason)
-    names = list(OUTPUT_OF_METRIC) if metrics is None else [m for m in metrics if m in OUTPUT_OF_METRIC]
-    return {m: why[OUTPUT_OF_METRIC[m]] for m in names if OUTPUT_OF_METRIC[m] in why}
+    known = (*OUTPUT_OF_METRIC, *PASSTHROUGH_METRICS)
+    names = list(known) if metrics is None else [m for m in metrics if m in known]
+    out = {m: why[OUTPUT_OF_METRIC[m]] for m in names if m in OUTPUT_OF_METRIC and OUTPUT_OF_METRIC[m] in why}
+    if form is not None and passes_setpoint(form):
+        for m in names:
+            if m in PASSTHROUGH_METRICS:
+                out[m] = (f"q is the setpoint itself by construction of {fdef.name} (q = x): its "
+                          f"{'lag' if m == 'lag_s' else 'tracking error'} is 0 whatever the setpoint; "
+                          "its q̇ is ranked instead (lag_qd_s, rms_error_qd)")
+    return out
 
 
 def pareto_front(x: np.ndarray, y: np.ndarray) -> np.ndarray:

@@ -136,6 +136,8 @@ class BatchStats(NamedTuple):
         RMS over ticks 1..n-1 of (q̈[k] - q̈[k-1]) / h0, unit/s³ (NaN for one tick).
     q : numpy.ndarray or None
         Shape (K, n): q at each tick, when asked for.
+    qd : numpy.ndarray or None
+        Shape (K, n): q̇ at each tick, unit/s, when asked for.
     """
 
     rms_error: np.ndarray
@@ -145,6 +147,7 @@ class BatchStats(NamedTuple):
     peak_qdd: np.ndarray
     rms_jerk: np.ndarray
     q: np.ndarray | None
+    qd: np.ndarray | None = None
 
 
 # The kernels work on blocks of LANES settings. A block's coefficients, states and accumulators sit in one
@@ -349,7 +352,8 @@ def run_batch_reference(x: np.ndarray, forms: Sequence[LinearForm]) -> np.ndarra
     return np.stack([np.stack(run_linear_form(f, x)) for f in forms])
 
 
-def batch_stats(x: np.ndarray, h0: float, forms: Sequence[LinearForm], *, keep_q: bool = False) -> BatchStats:
+def batch_stats(x: np.ndarray, h0: float, forms: Sequence[LinearForm], *, keep_q: bool = False,
+                keep_qd: bool = False) -> BatchStats:
     """Run K linear forms over one input and return their open-loop figures, computed as the kernel goes.
 
     Parameters
@@ -362,6 +366,8 @@ def batch_stats(x: np.ndarray, h0: float, forms: Sequence[LinearForm], *, keep_q
         The K settings.
     keep_q : bool
         Also return q at every tick (K·n floats: chunk the settings for long inputs).
+    keep_qd : bool
+        Also return q and q̇ at every tick (the kernel then stores q̈ too: 3·K·n floats).
 
     Returns
     -------
@@ -373,8 +379,10 @@ def batch_stats(x: np.ndarray, h0: float, forms: Sequence[LinearForm], *, keep_q
     FilterParameterError
         If ``forms`` is empty, ``x`` is not a non-empty 1-D array or ``h0`` is not positive.
     """
-    acc, out = _run(x, float(h0), forms, _STORE_Q if keep_q else _STORE_NONE)
-    return _finish(acc, np.asarray(x).shape[0], None if out is None else out[:, 0, :])
+    store = _STORE_ALL if keep_qd else _STORE_Q if keep_q else _STORE_NONE
+    acc, out = _run(x, float(h0), forms, store)
+    st = _finish(acc, np.asarray(x).shape[0], None if out is None else out[:, 0, :])
+    return st._replace(qd=out[:, 1, :]) if keep_qd and out is not None else st
 
 
 def _finish(acc: np.ndarray, n: int, q: np.ndarray | None) -> BatchStats:

@@ -87,6 +87,10 @@ __all__ = [
 OPEN_LOOP_METRICS: tuple[Metric, ...] = (
     Metric("lag_s", "s", "the delay that best aligns q with the setpoint (metrics.best_lag)", True),
     Metric("rms_error", "x", "tracking error: RMS over the ticks of q - x", True),
+    Metric("lag_qd_s", "s", "the delay that best aligns q̇ with the reference derivative (the derivative "
+           "of the zero-phase smoothed setpoint, metrics.reference_derivative; used only for scoring)", True),
+    Metric("rms_error_qd", "x/s", "q̇'s error: RMS over the ticks of q̇ minus the reference derivative",
+           True),
     Metric("rms_qd", "x/s", "RMS of q̇", True),
     Metric("peak_qd", "x/s", "largest |q̇|", True),
     Metric("rms_qdd", "x/s²", "RMS of q̈", True),
@@ -96,16 +100,21 @@ OPEN_LOOP_METRICS: tuple[Metric, ...] = (
            "(q[k] - 2 q[k-1] + q[k-2]) / h0² (from q alone: what the generator's own q̈ says does not "
            "enter)", True),
     Metric("noise_gain_q", "-", "std of q per std of white noise added to the setpoint (independent per "
-           "tick); closed form for linear generators, NaN for the others", True),
+           "tick); closed form for linear generators, measured for the others "
+           "(metrics.measured_noise_gains)", True),
     Metric("noise_gain_qd", "1/s", "std of q̇ (x/s) per std (x) of white noise on the setpoint", True),
     Metric("noise_gain_qdd", "1/s²", "std of q̈ (x/s²) per std (x) of white noise on the setpoint", True),
 )
 """The open-loop metrics of a setting against the sampled setpoint x, in table order.
 
-``x`` stands for the setpoint's unit. The noise gains are the H2 norms of the
-generator's impulse responses (:func:`mcs_replay.filters.batch.noise_gains`):
-output standard deviation per unit input standard deviation, one independent
-noise sample per tick; they depend on the setting and the tick rate only.
+``x`` stands for the setpoint's unit. Every generator is judged on the same
+quantities (:data:`mcs_replay.metrics.CHOICES` states each choice): the lag and
+error of q against the setpoint and of q̇ against the reference derivative, and
+the noise gains. The noise gains of a linear generator are the H2 norms of its
+impulse responses (:func:`mcs_replay.filters.batch.noise_gains`): output standard
+deviation per unit input standard deviation, one independent noise sample per
+tick; they depend on the setting and the tick rate only. Those of ``levant`` and
+``ruckig`` are measured (:func:`mcs_replay.metrics.measured_noise_gains`).
 
 The q̇ and q̈ metrics measure the generator's own derivative outputs; for some
 settings one of them is constant by construction (MCS's q̈ at h0/h = 0.5) and the
@@ -113,19 +122,28 @@ ranking and the front leave it out (:mod:`mcs_replay.pareto`). ``rms_d2q`` measu
 the same roughness from q alone, so it means the same for every generator.
 """
 
-DEFAULT_METRIC = {"open": "rms_error", "closed": "istae"}
-"""The metric that ranks the settings when ``--metric`` is not given (and picks the overlays)."""
+DEFAULT_METRIC = {"open": "rms_error_qd", "closed": "istae_per_s"}
+"""The metric that ranks the settings when ``--metric`` is not given (and picks the overlays).
 
-DEFAULT_PARETO = {"open": ("lag_s", "rms_d2q"), "closed": ("iae", "effort_tv")}
-"""The two metrics of the Pareto front when ``--pareto`` is not given: lag against roughness.
+Each is meaningful for every generator and zero for none by construction: open loop
+``rms_error_qd``, the RMS error of q̇ against the reference derivative (a lag and a
+noise cost in one: ``fd`` passes q = x and wins ``rms_error`` by construction, but
+its q̇ is scored like every other's); closed loop ``istae_per_s``, ISTAE over the
+log's ∫√t dt, so that a long log does not outweigh a short one."""
 
-Open loop: ``lag_s``, the delay that best aligns q with the setpoint (seconds behind
-it), against ``rms_d2q``, the RMS second difference of q (how rough the reference
-is, measured on q itself, so no generator's formula for q̈ can fake it). Closed
-loop: ``iae`` (∫|e| dt: what the response's lag behind the setpoint costs; defined for
-every setpoint, where ``rise_time_s`` needs steps, which a real flight's setpoint
-often has none of) against ``effort_tv`` (the total variation of the controller's
-command: how rough what the actuators are asked is)."""
+DEFAULT_PARETO = {"open": ("lag_qd_s", "noise_gain_qd"), "closed": ("iae_per_s", "effort_tv_per_s")}
+"""The two metrics of the Pareto front when ``--pareto`` is not given: lag against noise gain.
+
+Open loop: ``lag_qd_s``, the delay of q̇ behind the reference derivative (the
+derivative of the zero-phase smoothed setpoint, :func:`mcs_replay.metrics.reference_derivative`;
+every generator's q̇ lags it, ``fd``'s too, where q's own lag is 0 by construction),
+against ``noise_gain_qd``, how much white noise on the setpoint reaches q̇ (1/s).
+Closed loop: ``iae_per_s`` (∫|e| dt per second of log: what the response's lag
+behind the setpoint costs; defined for every setpoint, where ``rise_time_s`` needs
+steps, which a real flight's setpoint often has none of) against ``effort_tv_per_s``
+(the total variation of the controller's command per second: how rough what the
+actuators are asked is). Per second, so the means over logs of different lengths
+weigh each log alike."""
 
 PAPER_DEFAULT_OPEN_LOOP = "mcs:ratio=0.06"
 """The paper's MCS setting (its quadrotor's inner loop), overlaid in open-loop recordings."""
@@ -314,12 +332,14 @@ def _sample(job: SweepJob, log: Path, plant: Any, data: Any = None, *,
     return sampled, frame, reason
 
 
-def _open_loop_metrics(settings: Sequence[Setting], x: np.ndarray, q0: float,
-                       h0: float) -> list[dict[str, float]]:
-    """The open-loop metrics of every setting over one setpoint: linear forms batched, the rest one by one."""
+def _open_loop_metrics(settings: Sequence[Setting], x: np.ndarray, q0: float, h0: float,
+                       xd_ref: np.ndarray) -> list[dict[str, float]]:
+    """The open-loop metrics of every setting over one setpoint: linear forms batched, the rest one by one.
+
+    ``xd_ref`` (shape (n,), x/s) is the reference derivative q̇ is scored against."""
     from ..filters import get_filter
     from ..filters.batch import LANES, MAX_BATCH_ORDER, batch_stats, noise_gains, output_stats, ramp_lag
-    from ..metrics import best_lag
+    from ..metrics import best_lag, measured_noise_gains, rms
 
     n = x.shape[0]
     out: list[dict[str, float] | None] = [None] * len(settings)
@@ -333,20 +353,20 @@ def _open_loop_metrics(settings: Sequence[Setting], x: np.ndarray, q0: float,
         lag = ramp_lag(forms[i]) * h0 if i in forms else 0.0
         return max(1.0, 4.0 * lag) if math.isfinite(lag) else 1.0
 
-    def gains(i: int) -> np.ndarray:
-        return noise_gains(forms[i]) if i in forms else np.full(3, np.nan)
+    def rate_metrics(i: int, qd: np.ndarray) -> dict[str, float]:
+        return {"lag_qd_s": best_lag(xd_ref, qd, h0, lag_window(i)), "rms_error_qd": rms(qd - xd_ref)}
 
     batched = [i for i in forms if forms[i].order <= MAX_BATCH_ORDER]
-    chunk = max(LANES, (_CHUNK_BYTES // (8 * n)) // LANES * LANES)
+    chunk = max(LANES, (_CHUNK_BYTES // (3 * 8 * n)) // LANES * LANES)
     for group in ([i for i in batched if forms[i].order <= 2], [i for i in batched if forms[i].order > 2]):
         for c0 in range(0, len(group), chunk):
             idx = group[c0:c0 + chunk]
-            st = batch_stats(x, h0, [forms[i] for i in idx], keep_q=True)
-            assert st.q is not None
+            st = batch_stats(x, h0, [forms[i] for i in idx], keep_qd=True)
+            assert st.q is not None and st.qd is not None
             for j, i in enumerate(idx):
-                g = gains(i)
+                g = noise_gains(forms[i])
                 out[i] = {"lag_s": best_lag(x, st.q[j], h0, lag_window(i)),
-                          "rms_error": float(st.rms_error[j]),
+                          "rms_error": float(st.rms_error[j]), **rate_metrics(i, st.qd[j]),
                           "rms_qd": float(st.rms_qd[j]), "peak_qd": float(st.peak_qd[j]),
                           "rms_qdd": float(st.rms_qdd[j]), "peak_qdd": float(st.peak_qdd[j]),
                           "rms_jerk": float(st.rms_jerk[j]), "rms_d2q": rms_d2q(st.q[j], h0),
@@ -355,9 +375,13 @@ def _open_loop_metrics(settings: Sequence[Setting], x: np.ndarray, q0: float,
     for i, s in enumerate(settings):
         if out[i] is not None:
             continue
-        res = get_filter(s.filter.name)(x, h0, q0=q0, **s.filter.params)
-        g = gains(i)
-        out[i] = {"lag_s": best_lag(x, res.q, h0, lag_window(i)), **output_stats(x, h0, res),
+        gen = get_filter(s.filter.name)
+        res = gen(x, h0, q0=q0, **s.filter.params)
+        g = (noise_gains(forms[i]) if i in forms
+             else measured_noise_gains(lambda v, gen=gen, s=s: tuple(gen(v, h0, q0=q0, **s.filter.params)), x))
+        stats = output_stats(x, h0, res)
+        out[i] = {"lag_s": best_lag(x, res.q, h0, lag_window(i)), "rms_error": stats.pop("rms_error"),
+                  **rate_metrics(i, np.asarray(res.qd, dtype=np.float64)), **stats,
                   "rms_d2q": rms_d2q(res.q, h0), "noise_gain_q": float(g[0]), "noise_gain_qd": float(g[1]),
                   "noise_gain_qdd": float(g[2])}
     return [o for o in out if o is not None]
@@ -458,15 +482,23 @@ def _initial(sampled: SampledLog, axis: str) -> float:
     return float(m[0]) if m is not None and math.isfinite(m[0]) else float(x[0])
 
 
+def _sample_interval(sampled: SampledLog, axis: str) -> float:
+    """The setpoint's median sample interval, s (0 if it has fewer than two samples)."""
+    t = np.asarray(sampled.pairs[axis].setpoint.t_ns, dtype=np.int64)
+    return float(np.median(np.diff(t))) / 1e9 if t.size > 1 else 0.0
+
+
 def _open_loop_rows(task: _Task, sampled: SampledLog) -> list[dict[str, Any]]:
     from ..filters import get_filter
+    from ..metrics import reference_derivative
     from ..pareto import not_meaningful
     from ..ticks import window_columns
 
     h0 = sampled.grid.h0
     window = window_columns(sampled.grid)
     rows = []
-    per_axis = {a: _open_loop_metrics(task.settings, x, _initial(sampled, a), h0)
+    per_axis = {a: _open_loop_metrics(task.settings, x, _initial(sampled, a), h0,
+                                      reference_derivative(x, h0, _sample_interval(sampled, a)))
                 for a, x in sampled.setpoints.items()}
     names = [m.name for m in OPEN_LOOP_METRICS]
     for i, s in enumerate(task.settings):
