@@ -26,14 +26,22 @@ the setpoint alone) and every setting's run is measured on them, as ``replay``
 measures its runs: a sweep and a replay of one log give the same numbers.
 
 **Aggregates and NaN.** Every metric here is better lower (except
-``n_steps``, which is not ranked). A NaN value that is the run's -- a step that
-did not settle, a run that diverged -- counts as the worst possible value,
-+inf, in the mean, median and worst of a setting. A NaN that is not
-applicable on a log (the row's ``not_applicable``: the step metrics of a
-setpoint without steps, the effort of a plant without a command) is left out
-of the aggregate instead; when a metric is left out or NaN on every log, the
-mean, median and worst are NaN, with the reason in the aggregate's
-``undefined``. A setting with an infinite or NaN mean is never the best.
+``n_steps``, which is not ranked). Per setting and axis the mean, median, 90th
+percentile and worst over the logs are NaN-safe: a log where a metric is NaN --
+the run's (a step that did not settle) or not applicable there (the row's
+``not_applicable``: the step metrics of a setpoint without steps, the effort of a
+plant without a command) -- is left out of them and never turns them infinite;
+the run's NaNs are counted (``<metric>_n_undefined``), and the ranking puts a
+setting undefined on fewer logs first, then the lower mean, then the lower worst.
+When a metric is left out on every log, the summaries are NaN, with the reason in
+the aggregate's ``undefined``. A log whose setpoint is constant or quiet
+(:func:`mcs_replay.metrics.quiet_setpoint`: every generator scores 0 on it) is
+reported and left out of every aggregate. Integral closed-loop metrics grow with
+the log's length; their per-second forms (:data:`PER_SECOND_METRICS`) weigh a
+short and a long log alike, and rank by default. Each log's value is also
+divided by the baseline setting's on the same log (``--baseline``, default the
+paper's conventional filter): ``<metric>_vs_baseline`` is the median of those
+ratios. A log given twice (the same content) counts once, with a warning.
 """
 
 from __future__ import annotations
@@ -69,14 +77,17 @@ from .sweep_grid import (
 )
 
 __all__ = [
+    "DEFAULT_BASELINE",
     "DEFAULT_METRIC",
     "DEFAULT_PARETO",
     "OPEN_LOOP_METRICS",
     "PAPER_DEFAULT_OPEN_LOOP",
+    "PER_SECOND_METRICS",
     "SweepJob",
     "SweepProgress",
     "SweepReport",
     "aggregate_rows",
+    "content_hash",
     "metric_table",
     "parse_pareto",
     "rms_d2q",
@@ -144,6 +155,21 @@ steps, which a real flight's setpoint often has none of) against ``effort_tv_per
 (the total variation of the controller's command per second: how rough what the
 actuators are asked is). Per second, so the means over logs of different lengths
 weigh each log alike."""
+
+PER_SECOND_METRICS: tuple[Metric, ...] = (
+    Metric("istae_per_s", "x", "ISTAE per ∫√t dt over the log (= istae / (2/3 T^1.5), T the log's length): "
+           "the √t-weighted mean |e|, so a long log does not outweigh a short one", True),
+    Metric("iae_per_s", "x", "IAE per second of log (= iae / T): the mean |e|", True),
+    Metric("effort_tv_per_s", "u/s", "the command's total variation per second of log (= effort_tv / T)",
+           True),
+    Metric("saturation_per_s", "-", "the fraction of the log with the command saturated (= saturation_s / T)",
+           True),
+)
+"""The closed-loop integral metrics normalised by the log's duration (sweep only; ``replay`` prints the
+integrals). A NaN or not-applicable integral makes its per-second form so too."""
+
+_PER_SECOND = {"istae_per_s": "istae", "iae_per_s": "iae", "effort_tv_per_s": "effort_tv",
+               "saturation_per_s": "saturation_s"}
 
 PAPER_DEFAULT_OPEN_LOOP = "mcs:ratio=0.06"
 """The paper's MCS setting (its quadrotor's inner loop), overlaid in open-loop recordings."""
@@ -229,6 +255,9 @@ class SweepJob(Sampling):
     """On how many logs (the first ones) the recording overlays responses."""
     step_detection: StepDetection = DEFAULT_DETECTION
     """What counts as a step of a setpoint (``--steps``), for the step metrics."""
+    baseline: str | None = None
+    """``--baseline SPEC``: the setting every log's values are also divided by (one grid spec of one
+    setting); None: :data:`DEFAULT_BASELINE`; ``"none"``: no baseline."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -286,6 +315,13 @@ class SweepReport:
     """The files written."""
     skipped: list[tuple[str, str]] = field(default_factory=list)
     """With ``keep_going``: each log skipped and why (its error), in the logs' order."""
+    baseline: str | None = None
+    """The baseline setting's label (``<metric>_vs_baseline`` divides by it); None: no baseline."""
+    quiet: list[dict[str, Any]] = field(default_factory=list)
+    """The logs and axes left out of the aggregates because their setpoint is constant or quiet:
+    ``log``, ``axis``, ``why`` (:func:`mcs_replay.metrics.quiet_setpoint`)."""
+    duplicates: list[tuple[str, str]] = field(default_factory=list)
+    """The logs given twice: (the path dropped, the path kept with the same content)."""
 
 
 # --------------------------------------------------------------------------------------------------
@@ -377,8 +413,9 @@ def _open_loop_metrics(settings: Sequence[Setting], x: np.ndarray, q0: float, h0
             continue
         gen = get_filter(s.filter.name)
         res = gen(x, h0, q0=q0, **s.filter.params)
+        params = s.filter.params
         g = (noise_gains(forms[i]) if i in forms
-             else measured_noise_gains(lambda v, gen=gen, s=s: tuple(gen(v, h0, q0=q0, **s.filter.params)), x))
+             else measured_noise_gains(lambda v, gen=gen, p=params: tuple(gen(v, h0, q0=q0, **p)), x))
         stats = output_stats(x, h0, res)
         out[i] = {"lag_s": best_lag(x, res.q, h0, lag_window(i)), "rms_error": stats.pop("rms_error"),
                   **rate_metrics(i, np.asarray(res.qd, dtype=np.float64)), **stats,
@@ -490,7 +527,7 @@ def _sample_interval(sampled: SampledLog, axis: str) -> float:
 
 def _open_loop_rows(task: _Task, sampled: SampledLog) -> list[dict[str, Any]]:
     from ..filters import get_filter
-    from ..metrics import reference_derivative
+    from ..metrics import quiet_setpoint, reference_derivative
     from ..pareto import not_meaningful
     from ..ticks import window_columns
 
@@ -501,6 +538,7 @@ def _open_loop_rows(task: _Task, sampled: SampledLog) -> list[dict[str, Any]]:
                                       reference_derivative(x, h0, _sample_interval(sampled, a)))
                 for a, x in sampled.setpoints.items()}
     names = [m.name for m in OPEN_LOOP_METRICS]
+    quiet = {a: quiet_setpoint(x) for a, x in sampled.setpoints.items()}
     for i, s in enumerate(task.settings):
         excluded = json.dumps(not_meaningful(get_filter(s.filter.name), s.filter.params, h0, names),
                               sort_keys=True, ensure_ascii=False)
@@ -508,7 +546,7 @@ def _open_loop_rows(task: _Task, sampled: SampledLog) -> list[dict[str, Any]]:
             rows.append({"log": str(task.log), "setting": s.label, "filter": s.filter.name, "axis": axis,
                          **_param_columns(s, None), "rate_hz": sampled.rate.rate_hz,
                          "n_ticks": len(sampled.grid), **window,
-                         **metrics[i], "not_meaningful": excluded})
+                         **metrics[i], "quiet": quiet[axis], "not_meaningful": excluded})
     return rows
 
 
@@ -517,7 +555,7 @@ def _open_loop_rows(task: _Task, sampled: SampledLog) -> list[dict[str, Any]]:
 def _closed_loop_rows(task: _Task, plant: Any, sampled: SampledLog,
                       frame: Frame | None) -> list[dict[str, Any]]:
     from ..frames import model_fields
-    from ..metrics import closed_loop_metrics, detect_steps
+    from ..metrics import closed_loop_metrics, detect_steps, quiet_setpoint
     from ..ticks import window_columns
 
     job = task.job
@@ -532,6 +570,10 @@ def _closed_loop_rows(task: _Task, plant: Any, sampled: SampledLog,
         raise e.at(source=str(task.log)) from None
     t_s = (grid.t_ns - grid.t_ns[0]) / 1e9
     names = [m.name for m in METRICS]
+    duration = float(t_s[-1]) if t_s.size > 1 else math.nan
+    scale = {"istae_per_s": 1.5 / duration ** 1.5 if duration > 0 else math.nan}
+    scale.update({k: 1.0 / duration if duration > 0 else math.nan for k in _PER_SECOND if k not in scale})
+    quiet = {a: quiet_setpoint(x) for a, x in sampled.setpoints.items()}
     model = model_fields(batch, job.setpoint_mode or plant.modes[0], frame)
     rows = []
     # scored as replay.score_batch scores a run (the same closed_loop_metrics on the same steps, found
@@ -554,8 +596,14 @@ def _closed_loop_rows(task: _Task, plant: Any, sampled: SampledLog,
                          **window, "mode": batch.mode.value, **model, "gains": gains,
                          "gains_given": ",".join(run.gains),
                          **{k: m[k] for k in names},
-                         "undefined": json.dumps(m.undefined, sort_keys=True),
-                         "not_applicable": ",".join(sorted(m.not_applicable))})
+                         **{k: m[base] * scale[k] for k, base in _PER_SECOND.items()},
+                         "duration_s": duration, "quiet": quiet[axis],
+                         "undefined": json.dumps({**m.undefined, **{
+                             k: m.undefined[b] for k, b in _PER_SECOND.items() if b in m.undefined}},
+                             sort_keys=True),
+                         "not_applicable": ",".join(sorted({*m.not_applicable,
+                                                            *(k for k, b in _PER_SECOND.items()
+                                                              if b in m.not_applicable)}))})
     return rows
 
 
@@ -563,23 +611,31 @@ def _closed_loop_rows(task: _Task, plant: Any, sampled: SampledLog,
 # Aggregates and ranking
 # --------------------------------------------------------------------------------------------------
 
-def _summaries(values: np.ndarray,
-               skip: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per row, the mean, median and worst of one metric over the logs (the columns), NaN counting as +inf.
+_STATS = ("mean", "median", "p90", "worst")
+"""The summaries over the logs of every metric, per setting and axis (``<metric>_<stat>``)."""
 
-    Entries where ``skip`` is set (a NaN not applicable on that log) are left out. A row NaN or
-    left out on every log gives NaN (module docstring).
+
+def _summaries(values: np.ndarray, skip: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """Per row, the mean, median, 90th percentile and worst of one metric over the logs (the columns).
+
+    NaN-safe: a NaN -- a run's (a step that did not settle) or left out (``skip``: a NaN
+    not applicable on that log, or a log that does not count) -- is left out and never
+    makes a summary infinite; the run's NaNs are counted in ``n_undefined``. A row with no
+    value left gives NaN (module docstring). ``values`` and ``skip``: shape (rows, logs).
     """
     v = np.asarray(values, dtype=np.float64)
-    left_out = np.zeros(v.shape, dtype=bool) if skip is None else np.asarray(skip, dtype=bool) & np.isnan(v)
-    none = np.all(np.isnan(v), axis=1) | np.all(left_out, axis=1)
-    v = np.where(left_out, np.nan, np.where(np.isnan(v), np.inf, v))
+    left_out = np.zeros(v.shape, dtype=bool) if skip is None else np.asarray(skip, dtype=bool)
+    undefined = np.isnan(v) & ~left_out
+    v = np.where(left_out, np.nan, v)
+    none = np.all(np.isnan(v), axis=1)
     v[none] = 0.0  # filled below with NaN; keeps the nan-reductions quiet
-    with np.errstate(invalid="ignore"):  # inf - inf in a median of infinities
-        mean, median, worst = np.nanmean(v, axis=1), np.nanmedian(v, axis=1), np.nanmax(v, axis=1)
-    for a in (mean, median, worst):
-        a[none] = np.nan
-    return mean, median, worst
+    with np.errstate(invalid="ignore"):  # inf - inf in a median of infinities (a diverged run's inf)
+        out = {"mean": np.nanmean(v, axis=1), "median": np.nanmedian(v, axis=1),
+               "p90": np.nanpercentile(v, 90.0, axis=1), "worst": np.nanmax(v, axis=1)}
+    for x in out.values():
+        x[none] = np.nan
+    out["n_undefined"] = undefined.sum(axis=1)
+    return out
 
 
 def _not_applicable(row: dict[str, Any]) -> set[str]:
@@ -592,60 +648,96 @@ def _reasons(row: dict[str, Any]) -> dict[str, str]:
     return json.loads(text) if isinstance(text, str) else dict(text)
 
 
-def aggregate_rows(rows: Sequence[dict[str, Any]], metrics: Sequence[Metric]) -> list[dict[str, Any]]:
-    """Per setting and axis, the mean, median and worst of every metric over the logs.
+def _quiet(row: dict[str, Any]) -> str:
+    q = row.get("quiet") or ""
+    return q if isinstance(q, str) else ""
+
+
+def aggregate_rows(rows: Sequence[dict[str, Any]], metrics: Sequence[Metric],
+                   baseline: str | None = None) -> list[dict[str, Any]]:
+    """Per setting and axis, the mean, median, p90 and worst of every metric over the logs.
 
     Parameters
     ----------
     rows : sequence of dict
-        Per-log rows with ``setting``, ``axis`` and the metrics' keys (:attr:`SweepReport.rows`).
+        Per-log rows with ``log``, ``setting``, ``axis`` and the metrics' keys (:attr:`SweepReport.rows`);
+        a row whose ``quiet`` is set (its setpoint is constant or quiet) is left out.
     metrics : sequence of Metric
         The metrics to aggregate.
+    baseline : str, optional
+        The label of the baseline setting: each log's value of every setting is also
+        divided by the baseline's on the same log and axis (``<name>_vs_baseline``).
 
     Returns
     -------
     list of dict
         One per setting × axis in the order the rows first name them: the row's
         identifying columns (everything but ``log``, the metrics and the per-log
-        ``n_ticks`` and ``rate_hz``), ``n_logs``, and ``<name>_mean``, ``<name>_median``,
-        ``<name>_worst`` (worst = largest, a NaN counting as +inf; NaN when the
-        metric is NaN on every log).
+        ``n_ticks`` and ``rate_hz``), ``n_logs`` (the logs counted), ``n_quiet`` (the logs
+        left out: quiet setpoint), and per metric ``<name>_mean``, ``_median``, ``_p90``,
+        ``_worst`` (worst = largest) over the logs where it is defined, ``_n_undefined``
+        (the logs where it is the run's NaN: counted, left out of the summaries), and with a
+        baseline ``_vs_baseline`` (the median over the logs of value / baseline's value; NaN
+        where the baseline's is not positive and finite).
     """
     names = {m.name for m in metrics}
     groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
     for r in rows:
         groups.setdefault((r["setting"], r["axis"]), []).append(r)
+    base: dict[tuple[str, str], dict[str, Any]] = {}
+    if baseline is not None:
+        base = {(r["log"], r["axis"]): r for r in rows if r["setting"] == baseline}
     out = []
-    for mine in groups.values():
+    members = list(groups.values())
+    for mine in members:
         first = mine[0]
         agg = {k: v for k, v in first.items() if k not in names
                and k not in ("log", "n_ticks", "rate_hz", "undefined", "not_applicable", "not_meaningful",
-                             "pareto")
+                             "pareto", "quiet", "duration_s")
                and k not in _WINDOW_COLUMNS}
-        agg["n_logs"] = len(mine)
+        n_quiet = sum(1 for r in mine if _quiet(r))
+        agg["n_logs"] = len(mine) - n_quiet
+        agg["n_quiet"] = n_quiet
         out.append(agg)
     # the groups of one size at once: a (groups, logs) array per metric, reduced along the logs
     by_size: dict[int, list[int]] = {}
-    for g, mine in enumerate(groups.values()):
+    for g, mine in enumerate(members):
         by_size.setdefault(len(mine), []).append(g)
-    members = list(groups.values())
     for idx in by_size.values():
         na = [[_not_applicable(r) for r in members[g]] for g in idx]
+        quiet = np.array([[bool(_quiet(r)) for r in members[g]] for g in idx], dtype=bool)
         for m in metrics:
             v = np.array([[r[m.name] for r in members[g]] for g in idx], dtype=np.float64)
-            skip = np.array([[m.name in s for s in row] for row in na], dtype=bool)
-            mean, median, worst = _summaries(v, skip)
+            skip = np.array([[m.name in s for s in row] for row in na], dtype=bool) | quiet
+            summary = _summaries(v, skip)
+            ratio = None
+            if baseline is not None:
+                b = np.array([[base.get((r["log"], r["axis"]), {}).get(m.name, math.nan) for r in members[g]]
+                              for g in idx], dtype=np.float64)
+                with np.errstate(invalid="ignore", divide="ignore"):
+                    rel = np.where(np.isfinite(b) & (b > 0), v / np.where(b > 0, b, 1.0), np.nan)
+                rel = np.where(skip, np.nan, rel)
+                empty = np.all(np.isnan(rel), axis=1)
+                rel[empty] = 0.0
+                ratio = np.nanmedian(rel, axis=1)
+                ratio[empty] = np.nan
             for j, g in enumerate(idx):
-                out[g][f"{m.name}_mean"] = float(mean[j])
-                out[g][f"{m.name}_median"] = float(median[j])
-                out[g][f"{m.name}_worst"] = float(worst[j])
+                for k in _STATS:
+                    out[g][f"{m.name}_{k}"] = float(summary[k][j])
+                out[g][f"{m.name}_n_undefined"] = int(summary["n_undefined"][j])
+                if ratio is not None:
+                    out[g][f"{m.name}_vs_baseline"] = float(ratio[j])
     for agg, mine in zip(out, members, strict=True):
         why: dict[str, str] = {}
+        counted = [r for r in mine if not _quiet(r)]
         for m in metrics:
             if math.isnan(agg[f"{m.name}_mean"]):
-                reason = next((_reasons(r).get(m.name) for r in mine if _reasons(r).get(m.name)), None)
+                if not counted:
+                    why[m.name] = f"the setpoint is quiet on every log: {_quiet(mine[0])}"
+                    continue
+                reason = next((_reasons(r).get(m.name) for r in counted if _reasons(r).get(m.name)), None)
                 if reason:
-                    why[m.name] = reason if len(mine) == 1 else f"on every log; e.g. {reason}"
+                    why[m.name] = reason if len(counted) == 1 else f"on every log; e.g. {reason}"
         agg["undefined"] = json.dumps(why, sort_keys=True)
         excluded: dict[str, str] = {}
         for r in mine:
@@ -668,11 +760,12 @@ def _parse_excluded(text: str) -> dict[str, str]:
     return json.loads(text)
 
 
-def _rank_key(a: dict[str, Any], name: str) -> tuple[float, float]:
+def _rank_key(a: dict[str, Any], name: str) -> tuple[float, float, float]:
+    """Fewest logs where the metric is undefined (the run's NaN) first, then the mean, then the worst."""
     def key(v: float) -> float:
         return math.inf if v != v else v
 
-    return (key(a[f"{name}_mean"]), key(a[f"{name}_worst"]))
+    return (float(a.get(f"{name}_n_undefined", 0)), key(a[f"{name}_mean"]), key(a[f"{name}_worst"]))
 
 
 def _gains_cell(a: dict[str, Any]) -> str:
@@ -686,7 +779,9 @@ def _rank(aggregates: Sequence[dict[str, Any]], name: str) -> list[dict[str, Any
                       key=lambda a: _rank_key(a, name))
         for i, a in enumerate(mine):
             out.append({"rank": i + 1, "axis": axis, "setting": a["setting"], "mean": a[f"{name}_mean"],
-                        "median": a[f"{name}_median"], "worst": a[f"{name}_worst"], "gains": _gains_cell(a),
+                        "median": a[f"{name}_median"], "p90": a[f"{name}_p90"], "worst": a[f"{name}_worst"],
+                        "n_undefined": a.get(f"{name}_n_undefined", 0),
+                        "vs_baseline": a.get(f"{name}_vs_baseline", math.nan), "gains": _gains_cell(a),
                         "on_front": bool(a.get("pareto", False))})
     return out
 
@@ -731,7 +826,10 @@ def _best(aggregates: Sequence[dict[str, Any]], metrics: Sequence[Metric], grids
                         "setting": top["setting"] if ok and top is not None else None,
                         "mean": top[f"{m.name}_mean"] if top is not None else nan,
                         "median": top[f"{m.name}_median"] if top is not None else nan,
+                        "p90": top[f"{m.name}_p90"] if top is not None else nan,
                         "worst": top[f"{m.name}_worst"] if top is not None else nan,
+                        "n_undefined": top.get(f"{m.name}_n_undefined", 0) if top is not None else 0,
+                        "vs_baseline": top.get(f"{m.name}_vs_baseline", nan) if top is not None else nan,
                         "gains": _gains_cell(top) if ok and top is not None else "",
                         "undefined": why, "n_excluded": len(every) - len(mine),
                         "on_front": bool(ok and top is not None and top.get("pareto", False)),
@@ -856,14 +954,107 @@ def metric_table(closed_loop: bool) -> tuple[Metric, ...]:
     Returns
     -------
     tuple of Metric
-        :data:`mcs_replay.metrics.METRICS` for a closed loop, :data:`OPEN_LOOP_METRICS` otherwise.
+        :data:`mcs_replay.metrics.METRICS` and :data:`PER_SECOND_METRICS` for a closed loop,
+        :data:`OPEN_LOOP_METRICS` otherwise.
     """
-    return METRICS if closed_loop else OPEN_LOOP_METRICS
+    return (*METRICS, *PER_SECOND_METRICS) if closed_loop else OPEN_LOOP_METRICS
 
 
 # --------------------------------------------------------------------------------------------------
 # The job
 # --------------------------------------------------------------------------------------------------
+
+DEFAULT_BASELINE = "fd"
+"""The baseline setting when ``--baseline`` is not given: the paper's conventional filter.
+
+Open loop ``fd`` with its defaults, τ1 = 0.02 s and τ2 = 0.99 s (the paper's Table II,
+the conventional controller's inner loop); closed loop ``fd`` with the plant's paper
+parameters and conventional gains (the paper's ``conventional`` run)."""
+
+
+def _same_setting(a: Setting, b: Setting) -> bool:
+    return (a.filter.name, a.filter.params, a.gains, a.outer.params if a.outer else None) == \
+        (b.filter.name, b.filter.params, b.gains, b.outer.params if b.outer else None)
+
+
+def _with_baseline(job: SweepJob, grids: list[GridSpec], settings: tuple[Setting, ...],
+                   plant: Any) -> tuple[SweepJob, list[GridSpec], tuple[Setting, ...], str | None]:
+    """The job, grids and settings with the baseline setting (appended unless a grid has it), its label."""
+    text = (job.baseline if job.baseline is not None else DEFAULT_BASELINE).strip()
+    if text.lower() in ("", "none"):
+        return job, grids, settings, None
+    try:
+        grid = parse_grid_spec(text) if plant is None else parse_run_grid_spec(text, plant.gain_docs)
+    except SpecError as e:
+        raise e.at(where="--baseline") from None
+    if grid.size != 1:
+        raise SpecError(f"{text!r} is {grid.size} settings; the baseline is one setting", where="--baseline")
+    candidate = grid.settings(len(grids))[0]
+    same = next((s for s in settings if _same_setting(s, candidate)), None)
+    if same is not None:
+        return job, grids, settings, same.label
+    label, n = f"baseline {candidate.label}", 1
+    while label in {s.label for s in settings}:
+        n += 1
+        label = f"baseline {candidate.label}_{n}"
+    candidate = replace(candidate, label=label, filter=replace(candidate.filter, label=label))
+    return replace(job, grids=[*job.grids, text]), [*grids, grid], (*settings, candidate), label
+
+
+def content_hash(path: Path) -> str | None:
+    """A log's content hash (BLAKE2b of its bytes; of a folder, of its files' relative paths and bytes).
+
+    Parameters
+    ----------
+    path : Path
+        A log file or folder.
+
+    Returns
+    -------
+    str or None
+        The hex digest; None if the path is neither a file nor a folder here (a URL: not hashed).
+    """
+    import hashlib
+
+    h = hashlib.blake2b(digest_size=20)
+
+    def feed(p: Path) -> None:
+        with open(p, "rb") as f:
+            while chunk := f.read(1 << 20):
+                h.update(chunk)
+
+    try:
+        if path.is_file():
+            feed(path)
+        elif path.is_dir():
+            for p in sorted(q for q in path.rglob("*") if q.is_file()):
+                h.update(str(p.relative_to(path)).encode() + b"\0")
+                feed(p)
+                h.update(b"\0")
+        else:
+            return None
+    except OSError:
+        return None  # the reader says what is wrong with it
+    return h.hexdigest()
+
+
+def _without_duplicates(job: SweepJob) -> tuple[SweepJob, list[tuple[str, str]]]:
+    """The job with each log's content once (the first path kept), and the (dropped, kept) pairs."""
+    seen: dict[str, Path] = {}
+    keep: list[Path] = []
+    dropped: list[tuple[str, str]] = []
+    for p in job.logs:
+        digest = content_hash(Path(p))
+        if digest is not None and digest in seen:
+            dropped.append((str(p), str(seen[digest])))
+            warnings.warn(McsReplayWarning(f"{p}: the same content as {seen[digest]} (a log given twice): "
+                                           "counted once"), stacklevel=3)
+            continue
+        if digest is not None:
+            seen[digest] = Path(p)
+        keep.append(p)
+    return (replace(job, logs=keep) if dropped else job), dropped
+
 
 def _check_outputs(job: SweepJob) -> None:
     from ..io.atomic import check_not_input
@@ -1005,6 +1196,8 @@ def run_sweep_job(job: SweepJob, progress: Progress | None = None) -> SweepRepor
         grids = [parse_grid_spec(t) for t in job.grids]
         gains = {}
     settings = tuple(expand_grids(grids))
+    job, grids, settings, baseline = _with_baseline(job, grids, settings, plant)
+    job, duplicates = _without_duplicates(job)
     metrics = metric_table(closed)
     ranked_by = job.metric or DEFAULT_METRIC["closed" if closed else "open"]
     ranked = [m.name for m in metrics if m.lower_is_better is not None]
@@ -1069,7 +1262,7 @@ def run_sweep_job(job: SweepJob, progress: Progress | None = None) -> SweepRepor
             listed = ", ".join(f"{r:g}" for r in sorted(rates))
             progress.info(f"the logs have different tick rates ({listed} Hz): their metrics depend on it; "
                           "give --rate to compare at one rate")
-    aggregates = aggregate_rows(rows, metrics)
+    aggregates = aggregate_rows(rows, metrics, baseline)
     if closed:
         defaults = plant.default_gains if plant is not None else "paper's"
         text = {s.label: _gains_text({**gains, **s.gains}, s.filter.name, defaults) for s in settings}
@@ -1088,8 +1281,11 @@ def run_sweep_job(job: SweepJob, progress: Progress | None = None) -> SweepRepor
             _write_table(path, data, metrics)
             written.append(path)
             progress.info(f"wrote {path}")
+    quiet = list({(r["log"], r["axis"]): {"log": r["log"], "axis": r["axis"], "why": r["quiet"]}
+                  for r in rows if _quiet(r)}.values())
     report = SweepReport(settings, metrics, closed, rows, aggregates, best, ranked_by, ranking, excluded,
-                         pareto_metrics, front, front_notes, logs, written, skipped)
+                         pareto_metrics, front, front_notes, logs, written, skipped, baseline=baseline,
+                         quiet=quiet, duplicates=duplicates)
     if job.rrd is not None:
         progress.stage(f"writing {job.rrd}")
         _write_rrd(job, report, grids, plant, params, gains)
@@ -1104,7 +1300,8 @@ def run_sweep_job(job: SweepJob, progress: Progress | None = None) -> SweepRepor
 
 _ID_COLUMNS = ("log", "setting", "filter", "axis")
 _WINDOW_COLUMNS = ("window_start_s", "window_end_s", "window_start_log_time_ns", "window_end_log_time_ns")
-_META_COLUMNS = (*_WINDOW_COLUMNS, "rate_hz", "n_ticks", "n_logs", "mode", "setpoint_mode", "kinematics",
+_META_COLUMNS = (*_WINDOW_COLUMNS, "rate_hz", "n_ticks", "n_logs", "n_quiet", "duration_s", "quiet", "mode",
+                 "setpoint_mode", "kinematics",
                  "frame", "gains", "gains_given", "undefined", "not_applicable", "not_meaningful", "pareto")
 
 
