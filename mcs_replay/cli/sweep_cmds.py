@@ -35,6 +35,7 @@ from .config import log_command
 __all__ = ["sweep"]
 
 _TOP = 10
+_STAT_COLUMNS = ("mean", "median", "p90", "worst")
 _FRONT_ROWS = 20
 """The most front settings listed in the terminal (evenly along the front, both ends included)."""
 
@@ -70,15 +71,27 @@ def sweep(
     plant_params: PlantParamsOpt = None,
     steps: StepsOpt = None,
     metric: Annotated[str | None, typer.Option(
-        "--metric", show_default="rms_error open loop, istae closed loop",
-        help="Rank every setting by this metric and print the top 10 (default ranking: rms_error "
-        "open loop, istae closed loop).")] = None,
+        "--metric", show_default="rms_error_qd open loop, istae_per_s closed loop",
+        help="Rank every setting by this metric and print the top 10 (default ranking: rms_error_qd, the "
+        "error of q̇ against the reference derivative, open loop; istae_per_s closed loop). A setting the "
+        "metric is not meaningful for is left out of the ranking, with the reason.")] = None,
     pareto: Annotated[str | None, typer.Option(
-        "--pareto", metavar="X,Y", show_default="lag_s,rms_d2q open loop, iae,effort_tv closed loop",
-        help="The two metrics of the Pareto front (both lower is better): a lag (x) against a roughness (y); "
-        "default open loop lag_s (the delay of q behind the setpoint, s) against rms_d2q (RMS second "
-        "difference of q), closed loop iae (the tracking error lag costs) against effort_tv (the "
-        "command's total variation); on step setpoints also rise_time_s,effort_tv.")] = None,
+        "--pareto", metavar="X,Y", show_default="lag_qd_s,noise_gain_qd open loop, "
+        "iae_per_s,effort_tv_per_s closed loop",
+        help="The two metrics of the Pareto front (both lower is better): a lag (x) against a noise gain or "
+        "roughness (y); default open loop lag_qd_s (the delay of q̇ behind the reference derivative, s) "
+        "against noise_gain_qd (white noise on the setpoint passed to q̇, 1/s), closed loop iae_per_s "
+        "against effort_tv_per_s; e.g. also lag_s,rms_d2q or rise_time_s,effort_tv.")] = None,
+    baseline: Annotated[str | None, typer.Option(
+        "--baseline", metavar="SPEC", show_default="fd, the paper's conventional filter",
+        help="Divide every log's values by this setting's on the same log (the summary's <metric>_vs_baseline"
+        ", the median of the ratios); one filter (with --plant: run) spec, added to the settings unless a "
+        "grid has it; 'none': no baseline.")] = None,
+    show_logs: Annotated[int, typer.Option(
+        "--show-logs", min=0, help="--rrd: on how many logs (the first) to overlay the responses.")] = 4,
+    show_settings: Annotated[int, typer.Option(
+        "--show-settings", min=0, help="--rrd: how many of the best settings (by the ranking metric) to "
+        "overlay, besides the paper's default.")] = 3,
     jobs: Annotated[int | None, typer.Option(
         "--jobs", "-j", show_default="one per CPU",
         help="Worker processes over the logs (default: one per CPU, at most one per log).")
@@ -95,7 +108,8 @@ def sweep(
         help="Write one row per log × setting × axis: OUT.csv or OUT.parquet.")] = None,
     summary: Annotated[Path | None, typer.Option(
         "--summary", show_default="not written",
-        help="Write the mean, median and worst over the logs per setting: .csv or .parquet.")
+        help="Write the mean, median, p90 and worst over the logs per setting (NaN-safe; with the count of "
+        "logs where each metric is undefined and the ratio to the baseline): .csv or .parquet.")
     ] = None,
     rrd: Annotated[Path | None, typer.Option(
         "--rrd", show_default="not written",
@@ -132,13 +146,15 @@ def sweep(
         noise=parse_noise(noise, seed), plant_params=plant_params, read=read, window=window, metric=metric,
         pareto=parse_pareto(pareto, plant is not None) if pareto else None,
         jobs=jobs, cluster=cluster, keep_going=keep_going, table=table, summary=summary, rrd=rrd, plot=plot,
-        step_detection=step_detection(steps))
+        step_detection=step_detection(steps), baseline=baseline, overlays=show_settings,
+        overlay_logs=show_logs)
     bar = ProgressBar(quiet, unit="log × setting")
     try:
         report = run_sweep_job(job, bar)
     finally:
         bar.close()
     _print_best(report)
+    _print_left_out(report)
     _print_excluded(report)
     _print_front(report)
     if metric is not None:
@@ -180,8 +196,14 @@ def _print_best(report: Any) -> None:
         table = Table(title=Text(title), title_justify="left")
         table.add_column(Text("metric"))
         table.add_column(Text("best setting"))
-        for col in (("mean", "median", "worst") if n_logs > 1 else ("value",)):
+        for col in (_STAT_COLUMNS if n_logs > 1 else ("value",)):
             table.add_column(Text(col), justify="right")
+        mine = [b for b in report.best if b["axis"] == axis]
+        nan_col = n_logs > 1 and any(b.get("n_undefined") for b in mine)
+        if nan_col:
+            table.add_column(Text("NaN on"), justify="right")
+        if report.baseline is not None:
+            table.add_column(Text("vs baseline"), justify="right")
         if report.closed_loop:
             table.add_column(Text("gains"))
         table.add_column(Text("on front"), justify="center")
@@ -193,7 +215,11 @@ def _print_best(report: Any) -> None:
             cells = [f"{b['metric']}{unit}",
                      b["setting"] or f"— ({'undefined' if why else 'NaN'} for every setting)"]
             cells += ["undefined" if why and b[k] != b[k] else fmt(b[k])
-                      for k in (("mean", "median", "worst") if n_logs > 1 else ("mean",))]
+                      for k in (_STAT_COLUMNS if n_logs > 1 else ("mean",))]
+            if nan_col:
+                cells.append(f"{b['n_undefined']} logs" if b.get("n_undefined") else "")
+            if report.baseline is not None:
+                cells.append(_ratio(b.get("vs_baseline")))
             if report.closed_loop:
                 cells.append(b["gains"])
             cells.append("yes" if b["on_front"] else "")
@@ -209,6 +235,25 @@ def _print_best(report: Any) -> None:
             notes += [f"  {', '.join(names)}: {where}" for where, names in edges.items()]
         for line in notes:
             out.print(Text(line))
+
+
+def _ratio(v: Any) -> str:
+    """A value divided by the baseline's, as ``0.52x`` (``—`` when undefined: the baseline's is 0 or NaN)."""
+    return f"{v:.3g}x" if isinstance(v, (int, float)) and v == v else "—"
+
+
+def _print_left_out(report: Any) -> None:
+    """The logs that count once or not at all: given twice, or with a quiet setpoint; the baseline."""
+    from rich.text import Text
+
+    out = console()
+    for dropped, kept in report.duplicates:
+        out.print(Text(f"counted once: {dropped} has the same content as {kept}"))
+    for q in report.quiet:
+        out.print(Text(f"left out of the aggregates: {q['log']} {q['axis']}: the setpoint is {q['why']}"))
+    if report.baseline is not None:
+        out.print(Text(f"baseline: {report.baseline} (vs baseline: the median over the logs of each log's "
+                       "value divided by the baseline's)"))
 
 
 def _print_excluded(report: Any) -> None:
@@ -303,14 +348,23 @@ def _print_ranking(report: Any) -> None:
                       title_justify="left")
         table.add_column(Text("rank"), justify="right")
         table.add_column(Text("setting"))
-        for col in (("mean", "median", "worst") if n_logs > 1 else (report.ranked_by,)):
+        for col in (_STAT_COLUMNS if n_logs > 1 else (report.ranked_by,)):
             table.add_column(Text(col), justify="right")
+        nan_col = n_logs > 1 and any(r.get("n_undefined") for r in mine)
+        if nan_col:
+            table.add_column(Text("NaN on"), justify="right")
+        if report.baseline is not None:
+            table.add_column(Text("vs baseline"), justify="right")
         if report.closed_loop:
             table.add_column(Text("gains"))
         table.add_column(Text("on front"), justify="center")
         for r in mine[:_TOP]:
             cells = [str(r["rank"]), r["setting"]]
-            cells += [fmt(r[k]) for k in (("mean", "median", "worst") if n_logs > 1 else ("mean",))]
+            cells += [fmt(r[k]) for k in (_STAT_COLUMNS if n_logs > 1 else ("mean",))]
+            if nan_col:
+                cells.append(f"{r['n_undefined']} logs" if r.get("n_undefined") else "")
+            if report.baseline is not None:
+                cells.append(_ratio(r.get("vs_baseline")))
             if report.closed_loop:
                 cells.append(r["gains"])
             cells.append("yes" if r["on_front"] else "")

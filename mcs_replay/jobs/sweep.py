@@ -1492,7 +1492,8 @@ def _write_rrd(job: SweepJob, report: SweepReport, grids: Sequence[GridSpec], pl
             numeric = [float(v) if isinstance(v, (int, float)) else math.nan for v in ax.values]
             series.append(Series(value_path, ax.key, np.arange(len(ax.values), dtype=np.int64),
                                  np.array(numeric), (110, 110, 110), 3.0, timeline=timeline, points=True))
-            over = f"; metrics: mean over the {n_logs} logs" if n_logs > 1 else ""
+            over = (f"; metrics over the {n_logs} logs: the mean (thick) and the spread, median, p90 and "
+                    "worst (thin)" if n_logs > 1 else "")
             panels = [view(f"{ax.key} at each index of the {ax.key} timeline{over}", [value_path])]
             for mi, m in enumerate(metrics):
                 paths = []
@@ -1504,13 +1505,17 @@ def _write_rrd(job: SweepJob, report: SweepReport, grids: Sequence[GridSpec], pl
                         color = _COLORS[(gi * len(axes) + ai) % len(_COLORS)]
                         idx = np.array([s.index[p] for s in members], dtype=np.int64)
                         # a metric not meaningful for a setting is a gap, as it is out of the ranking
-                        vals = np.array([math.nan if m.name in _excluded(agg[(s.label, axis)])
-                                         else agg[(s.label, axis)][f"{m.name}_mean"] for s in members])
                         name = " ".join(t for t in (glabel, axis if len(axes) > 1 else "") if t) or m.name
                         path = f"{root}/{entity_path(m.name, glabel or 'all', axis)}"
-                        series.append(Series(path, name, idx, vals.astype(np.float64), color, 2.0,
-                                             timeline=timeline))
-                        paths.append(path)
+                        # the mean, and over several logs their spread: median, p90 and worst, thinner
+                        for stat, width in (("mean", 2.0), *((("median", 1.0), ("p90", 1.0), ("worst", 0.5))
+                                                             if n_logs > 1 else ())):
+                            vals = np.array([math.nan if m.name in _excluded(agg[(s.label, axis)])
+                                             else agg[(s.label, axis)][f"{m.name}_{stat}"] for s in members])
+                            p_stat = path if stat == "mean" else f"{path}/{stat}"
+                            series.append(Series(p_stat, name if stat == "mean" else f"{name} {stat}", idx,
+                                                 vals.astype(np.float64), color, width, timeline=timeline))
+                            paths.append(p_stat)
                 unit = f" [{m.unit}]" if m.unit and m.unit != "-" else ""
                 # one legend (the first metric's): the colors mean the same in every panel
                 panels.append(view(f"{m.name}{unit}", paths, legend=mi == 0 and len(paths) > 1))
@@ -1521,10 +1526,11 @@ def _write_rrd(job: SweepJob, report: SweepReport, grids: Sequence[GridSpec], pl
     note = (f"Responses of the best {len(chosen)} settings by {report.ranked_by} and of the paper's default "
             f"MCS setting, on the log_time timeline: pick log_time in the time panel's timeline menu "
             f"(the metric tabs use the parameter timelines).")
-    for log in job.logs[:job.overlay_logs]:
+    shown_logs = job.logs[:job.overlay_logs]
+    names = _log_names([Path(p) for p in shown_logs])
+    for log, lname in zip(shown_logs, names, strict=True):
         sampled, resp = _responses(job, Path(log), plant, params, gains, chosen)
         t = sampled.grid.t_ns
-        lname = Path(log).name
         panels = [Panel("note", (_NOTE_PATH,), kind="text")]
         for axis in sampled.setpoints:
             base = entity_path("responses", lname, axis)
@@ -1562,6 +1568,31 @@ def _write_rrd(job: SweepJob, report: SweepReport, grids: Sequence[GridSpec], pl
                         recording_name=f"sweep of {len(report.settings)} settings over {n_logs} logs",
                         texts={_NOTE_PATH: note, _FRONT_NOTE_PATH: _front_text(report)},
                         timeline=first_timeline or TIMELINE, scatters=scatters)
+
+
+def _log_names(logs: Sequence[Path]) -> list[str]:
+    """A short name per log, unique among them: the file name, with as many parent folders as it takes.
+
+    Two logs named ``flight.ulg`` in folders ``a`` and ``b`` become ``a/flight.ulg`` and ``b/flight.ulg``
+    (their recording entities and tabs are their own); the same path given twice gets ``#2``."""
+    parts = [Path(os.path.abspath(p)).parts for p in logs]
+    depth = [1] * len(logs)
+    while True:
+        names = ["/".join(pp[-d:]) for pp, d in zip(parts, depth, strict=True)]
+        clash = {n for n in names if names.count(n) > 1}
+        grow = [i for i, n in enumerate(names) if n in clash and depth[i] < len(parts[i])]
+        if not grow:
+            break
+        for i in grow:
+            depth[i] += 1
+    out: list[str] = []
+    for n in names:
+        k, name = 1, n
+        while name in out:
+            k += 1
+            name = f"{n}#{k}"
+        out.append(name)
+    return out
 
 
 def _grid_names(grids: Sequence[GridSpec]) -> list[str]:
