@@ -136,7 +136,7 @@ def test_sweep_scores_a_run_as_replay_does(case: str) -> None:
             {"setpoint_mode": "attitude"}
     rep = _replay(log, sps, plant, **kw)
     sweep = run_sweep_job(SweepJob(logs=[log], setpoints=[parse_signal_spec(s) for s in sps], grids=["mcs"],
-                                   plant=plant, **kw))
+                                   plant=plant, baseline="none", **kw))
     (want,) = [r for r in rep.rows if r["run"] == "mcs"]
     (got,) = sweep.rows
     for m in METRICS:
@@ -163,7 +163,9 @@ def test_sweep_leaves_out_a_not_applicable_nan() -> None:
              "undefined": json.dumps({"m": "no step in the setpoint"})}]
     agg = {a["setting"]: a for a in aggregate_rows(rows, m)}
     assert (agg["a"]["m_mean"], agg["a"]["m_median"], agg["a"]["m_worst"]) == (2.0, 2.0, 2.0)
-    assert agg["b"]["m_mean"] == math.inf and agg["b"]["m_worst"] == math.inf  # the run's NaN: the worst
+    # the run's NaN: left out of the summaries (never an infinite mean), counted; the ranking puts b last
+    assert (agg["b"]["m_mean"], agg["b"]["m_worst"], agg["b"]["m_n_undefined"]) == (1.0, 1.0, 1)
+    assert agg["a"]["m_n_undefined"] == 0 and agg["c"]["m_n_undefined"] == 0  # not applicable: not counted
     assert math.isnan(agg["c"]["m_mean"]) and math.isnan(agg["c"]["m_worst"])
     assert "no step in the setpoint" in json.loads(agg["c"]["undefined"])["m"]
     assert json.loads(agg["a"]["undefined"]) == {}
@@ -176,7 +178,9 @@ def test_sweep_prints_undefined_with_its_reason(capsys) -> None:
     assert code == 0, err
     line = next(x for x in out.splitlines() if x.startswith("│ overshoot_pct"))
     assert "undefined for every setting" in line
-    assert "overshoot_pct undefined: no step in the setpoint" in out
+    # this flight's roll attitude setpoint spans 3e-8 rad: quiet, left out of the aggregates, said so
+    assert f"left out of the aggregates: {PX4} roll: the setpoint is quiet (range" in out
+    assert "overshoot_pct undefined: the setpoint is quiet on every log" in out
     assert out.rstrip().splitlines()[-1] == StepDetection().describe()
 
 

@@ -305,7 +305,8 @@ def test_open_loop_sweep_on_the_csv_sample_table_read_back(capsys, tmp_path):
                          "--summary", str(summary), "--rrd", str(rrd), "--metric", "lag_s", "--jobs", "1")
     assert code == 0, err
     t = pd.read_csv(table)
-    assert len(t) == 26 and set(t["log"]) == {str(HELI)} and t["setting"].is_unique
+    assert len(t) == 27 and set(t["log"]) == {str(HELI)} and t["setting"].is_unique  # 26 and the baseline
+    assert t["setting"].iloc[-1] == "baseline fd"
     assert {"ratio", "tau", "window", *(m.name for m in OPEN_LOOP_METRICS)} <= set(t.columns)
     assert list(t.columns[:4]) == ["log", "setting", "filter", "axis"]
     mcs_rows = t[t["filter"] == "mcs"].sort_values("ratio")
@@ -313,13 +314,15 @@ def test_open_loop_sweep_on_the_csv_sample_table_read_back(capsys, tmp_path):
     assert np.all(np.diff(mcs_rows["noise_gain_qd"]) > 0)    # ... and passes more noise to q̇
     fd_rows = t[t["filter"] == "fd"]
     assert np.all(fd_rows["lag_s"] == 0) and np.all(fd_rows["rms_error"] == 0)  # fd's q is the setpoint
-    assert t.loc[t["setting"] == "levant", "noise_gain_qd"].isna().all()      # nonlinear: no closed form
+    # nonlinear: no closed form, measured (metrics.measured_noise_gains)
+    assert (t.loc[t["setting"] == "levant", ["noise_gain_q", "noise_gain_qd", "noise_gain_qdd"]] > 0).all(None)
     assert t.loc[t["setting"] == "sg[window=25]", "noise_gain_qd"].iloc[0] == pytest.approx(
         FILTERS["sg"].describe(1 / 200, {"window": 25})["noise_gain_qd"])
     s = pd.read_csv(summary)
-    assert len(s) == 26 and s["n_logs"].eq(1).all()
+    assert len(s) == 27 and s["n_logs"].eq(1).all()
     np.testing.assert_allclose(s["lag_s_mean"], t["lag_s"])
-    assert "best setting per metric" in out and "top 10 of 26 by lag_s" in out
+    # fd's lag is 0 by construction: the three fd settings and the baseline (fd) are not ranked by it
+    assert "best setting per metric" in out and "top 10 of 23 by lag_s" in out
     assert rrd.stat().st_size > 0
     verify = subprocess.run([str(Path(sys.executable).with_name("rerun")), "rrd", "verify", str(rrd)],
                             capture_output=True, text=True)
@@ -333,7 +336,7 @@ def test_open_loop_sweep_on_the_mcap_sample_parquet_read_back(tmp_path):
                    table=tmp_path / "t.parquet")
     report = run_sweep_job(job)
     t = pd.read_parquet(tmp_path / "t.parquet")
-    assert len(t) == 12 and set(t["axis"]) == {"roll"} and (t["rate_hz"] == 50.0).all()
+    assert len(t) == 13 and set(t["axis"]) == {"roll"} and (t["rate_hz"] == 50.0).all()  # and the baseline
     assert report.logs[0]["rate_reason"].startswith("median sample interval")
     got = t.set_index("setting")
     for r in report.rows:
@@ -353,7 +356,8 @@ def test_open_loop_sweep_on_the_mcap_sample_parquet_read_back(tmp_path):
     assert row["rms_error"] == pytest.approx(output_stats(x, grid.h0, out)["rms_error"], rel=1e-12)
     assert row["lag_s"] == pytest.approx(best_lag(x, out.q, grid.h0), rel=1e-12)
     best = {b["metric"]: b for b in report.best}
-    assert best["lag_s"]["setting"] == min(report.rows, key=lambda r: r["lag_s"])["setting"]
+    ranked = [r for r in report.rows if "lag_s" not in json.loads(r["not_meaningful"])]  # not the fd baseline
+    assert best["lag_s"]["setting"] == min(ranked, key=lambda r: r["lag_s"])["setting"]
 
 
 def test_closed_loop_sweep_of_three_logs_and_100_settings_in_two_processes(capsys, tmp_path):
@@ -371,13 +375,14 @@ def test_closed_loop_sweep_of_three_logs_and_100_settings_in_two_processes(capsy
     assert code == 0, err
     assert (tmp_path / "two.csv").read_bytes() == (tmp_path / "one.csv").read_bytes()
     t = pd.read_csv(tmp_path / "one.csv")
-    assert len(t) == 300 and t.groupby("log").size().eq(100).all()
+    assert len(t) == 303 and t.groupby("log").size().eq(101).all()  # 100 and the baseline
+    assert "the same content as" in err  # the same log three times: warned of
     row = t[t["setting"] == "mcs[ratio=0.01,kp=40]"].iloc[0]
     assert json.loads(row["gains"]) == {"kp": 40.0, "ki": 4.5, "kd": 20.0}  # kp given, the rest the paper's
     assert row["gains_given"] == "kp" and row["kp"] == 40.0 and row["mode"] == "fair"
     # the same log three times: the mean over the logs is each log's value, and the worst too
     assert t.groupby("setting")["istae"].nunique().eq(1).all()
-    assert "top 10 of 100 by istae" in out and "kp=45 + paper's" in out
+    assert "top 10 of 101 by istae" in out and "kp=45 + paper's" in out
 
 
 def test_closed_loop_rows_are_what_replay_scores(tmp_path):
@@ -401,20 +406,22 @@ def test_quadrotor_sweep_defaults_a_bare_filter_to_the_paper_setting():
     report = run_sweep_job(SweepJob(logs=[JOY], setpoints=[parse_signal_spec("roll=/joy.axes[0]*0.5")],
                                     plant="quadrotor", setpoint_mode="attitude",
                                     grids=["mcs", "mcs:ratio=0.2"], window=Window(end_s=6.0)))
-    assert [r["setting"] for r in report.rows] == ["mcs", "mcs[ratio=0.2]"]
+    assert [r["setting"] for r in report.rows] == ["mcs", "mcs[ratio=0.2]", "baseline fd"]
     assert report.rows[0]["ratio"] == pytest.approx(0.06) and report.rows[0]["diverged"] == 0.0
 
 
-def test_aggregates_count_a_nan_as_the_worst():
+def test_aggregates_leave_a_nan_out_and_count_it():
     values = {"a": (1.0, np.nan), "b": (np.nan, np.nan), "c": (3.0, 5.0)}
     rows = [{"setting": s, "axis": "x", "log": str(i), "m": v} for s, vs in values.items()
             for i, v in enumerate(vs)]
     from mcs_replay.metrics import Metric
 
     agg = {a["setting"]: a for a in aggregate_rows(rows, [Metric("m", "-", "", True)])}
-    assert agg["a"]["m_mean"] == np.inf and agg["a"]["m_worst"] == np.inf
-    assert np.isnan(agg["b"]["m_mean"])
+    # one NaN log never makes a mean infinite: it is left out, and counted
+    assert (agg["a"]["m_mean"], agg["a"]["m_worst"], agg["a"]["m_n_undefined"]) == (1.0, 1.0, 1)
+    assert np.isnan(agg["b"]["m_mean"]) and agg["b"]["m_n_undefined"] == 2
     assert (agg["c"]["m_mean"], agg["c"]["m_median"], agg["c"]["m_worst"]) == (4.0, 4.0, 5.0)
+    assert agg["c"]["m_p90"] == pytest.approx(4.8) and agg["c"]["m_n_undefined"] == 0
 
 
 @pytest.mark.parametrize(("args", "fragments"), [

@@ -39,8 +39,9 @@ H0 = 0.02
 
 
 def _hops_job(tmp_path: Path | None = None, **kw) -> SweepJob:
+    # no baseline unless asked: these tests count the settings of their grids
     return SweepJob(logs=[HOPS], setpoints=[parse_signal_spec("roll=vehicle_rates_setpoint.roll")],
-                    grids=kw.pop("grids", ["mcs:ratio=0.01:0.5:50"]), **kw)
+                    grids=kw.pop("grids", ["mcs:ratio=0.01:0.5:50"]), baseline=kw.pop("baseline", "none"), **kw)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -64,14 +65,17 @@ def test_mcs_qdd_is_identically_zero_at_ratio_one_half_and_only_there():
 
 
 def test_the_rule_is_the_generators_not_the_signals():
-    # sg: a polynomial of order 0 has no q̇ nor q̈, of order 1 no q̈; q is never excluded, nor are the
-    # generators whose q is the setpoint itself (fd, bd: they really have no lag)
+    # sg: a polynomial of order 0 has no q̇ nor q̈, of order 1 no q̈; q's lag and error are excluded
+    # only for the generators whose q is the setpoint itself (fd, bd: 0 whatever the setpoint)
     def sg(order: int) -> list[str]:
         return constant_outputs(FILTERS["sg"].linear_form(H0, 0.0, {"window": 9, "order": order}), H0)
 
     assert (sg(0), sg(1), sg(2)) == (["qd", "qdd"], ["qdd"], [])
-    for name in ("fd", "bd", "cf2", "levant"):
+    for name in ("cf2", "levant", "ruckig"):
         assert not_meaningful(FILTERS[name], {}, H0) == {}, name
+    for name in ("fd", "bd"):
+        why = not_meaningful(FILTERS[name], {}, H0)
+        assert set(why) == {"lag_s", "rms_error"} and "q is the setpoint itself" in why["lag_s"], name
     # a smooth setpoint makes a q̈ small, never excluded: the rule does not look at the signal
     assert not_meaningful(FILTERS["mcs"], {"ratio": 0.06}, H0) == {}
 
@@ -127,9 +131,9 @@ def test_rms_d2q_is_the_second_difference_of_q():
 
 
 def test_parse_pareto():
-    assert parse_pareto(None, False) == DEFAULT_PARETO["open"] == ("lag_s", "rms_d2q")
+    assert parse_pareto(None, False) == DEFAULT_PARETO["open"] == ("lag_qd_s", "noise_gain_qd")
     assert parse_pareto("rms_error, noise_gain_qd", False) == ("rms_error", "noise_gain_qd")
-    assert parse_pareto(None, True) == ("iae", "effort_tv")
+    assert parse_pareto(None, True) == ("iae_per_s", "effort_tv_per_s")
     assert parse_pareto("rise_time_s,effort_tv", True) == ("rise_time_s", "effort_tv")
     for bad in ("lag_s", "lag_s,lag_s", "lag_s,istae", "a,b,c"):
         with pytest.raises(SpecError):
@@ -176,21 +180,22 @@ def test_front_in_the_table_summary_and_terminal_on_a_real_px4_log(capsys, tmp_p
     assert code == 0, err
     t = pd.read_csv(table)
     assert t["pareto"].dtype == bool and "not_meaningful" in t.columns
-    # the column is the front of (lag_s, rms_d2q): exactly the rows no other row beats in both
-    x, y = t["lag_s"].to_numpy(), t["rms_d2q"].to_numpy()
+    # the column is the front of (lag_qd_s, noise_gain_qd): exactly the rows no other row beats in both
+    x, y = t["lag_qd_s"].to_numpy(), t["noise_gain_qd"].to_numpy()
     dominated = [bool(np.any((x <= x[i]) & (y <= y[i]) & ((x < x[i]) | (y < y[i])))) for i in range(len(t))]
     assert t["pareto"].tolist() == [not d for d in dominated]
     s = pd.read_csv(summary)
     assert s["pareto"].tolist() == t["pareto"].tolist()  # one log: the means' front is the log's
-    front = t[t["pareto"]].sort_values("lag_s")
-    assert front.iloc[0]["setting"] == "fd"                        # q = x: no lag, the roughest
-    assert front.iloc[-1]["setting"] == "mcs[ratio=0.01]"          # the smoothest, the most lag
+    front = t[t["pareto"]].sort_values("lag_qd_s")
+    assert (front["lag_qd_s"] > 0).sum() >= len(front) - 1         # fd's q̇ lags too (q = x does not help)
+    assert "fd" in set(front["setting"]) and front.iloc[0]["setting"] != "fd"
+    assert front.iloc[-1]["setting"] == "mcs[ratio=0.01]"          # the least noise, the most lag
     assert "cf2[wn=5,zeta=0.2]" not in set(front["setting"])       # underdamped: lags and rings
     # the terminal lists the front sorted by lag, says the smooth end is at the grid's edge, and why
     # ratio=0.5 is not ranked by the q̈ metrics
-    assert "Pareto front — roll: lag_s against rms_d2q" in out
+    assert "Pareto front — roll: lag_qd_s against noise_gain_qd" in out
     listed = out[out.index("Pareto front — roll"):]
-    assert listed.index("│ fd ") < listed.index("mcs[ratio=0.48]") < listed.index("mcs[ratio=0.01]")
+    assert listed.index("mcs[ratio=0.48]") < listed.index("│ fd ") < listed.index("mcs[ratio=0.01]")
     assert "mcs[ratio=0.01] is at the grid's edge (ratio=0.01 is the lowest value swept)" in out
     assert "not ranked by rms_qdd, peak_qdd, rms_jerk, noise_gain_qdd (roll): mcs[ratio=0.5]" in out
     assert "on front" in out
@@ -201,20 +206,20 @@ def test_the_acsl_flight_through_sweep_prints_its_front(capsys):
                          "-s", "roll=Roll reference [rad]",
                          "-f", "mcs:ratio=0.02:0.5:10", "-f", "cf2:wn=10|40", "--jobs", "1")
     assert code == 0, err
-    assert "Pareto front — roll: lag_s against rms_d2q" in out
+    assert "Pareto front — roll: lag_qd_s against noise_gain_qd" in out
     assert "not ranked by rms_qdd, peak_qdd, rms_jerk, noise_gain_qdd (roll): mcs[ratio=0.5]" in out
 
 
 def test_an_undefined_metric_keeps_a_setting_off_the_front(tmp_path):
-    # levant has no closed-form noise gain (NaN): it is never on a front of noise_gain_qd, and the
-    # notes say why; on the default front (defined for it) it may be
-    job = _hops_job(grids=["mcs:ratio=0.02:0.4:6", "levant"], pareto=("lag_s", "noise_gain_qd"))
+    # fd's q lag is not meaningful (q = x): it is never on a front of lag_s, and the notes say why;
+    # levant has no linear form, its noise gains are measured, so it is on fronts like the others
+    job = _hops_job(grids=["mcs:ratio=0.02:0.4:6", "levant", "fd"], pareto=("lag_s", "noise_gain_qd"))
     report = run_sweep_job(job)
-    assert "levant" not in {f["setting"] for f in report.pareto}
+    assert "fd" not in {f["setting"] for f in report.pareto}
     (note,) = report.pareto_notes
-    assert note["left_out"] == 1 and "noise_gain_qd undefined" in note["why"]
+    assert note["left_out"] == 1 and "lag_s not meaningful" in note["why"]
     agg = {a["setting"]: a for a in report.aggregates}
-    assert agg["levant"]["pareto"] is False and np.isnan(agg["levant"]["noise_gain_qd_mean"])
+    assert agg["fd"]["pareto"] is False and np.isfinite(agg["levant"]["noise_gain_qd_mean"])
 
 
 def test_plot_and_recording_of_the_front(tmp_path):
@@ -278,6 +283,6 @@ def test_the_front_of_several_logs_is_the_front_of_the_means(capsys, tmp_path):
     # the same flight twice: each log's front is the means' front
     for log in map(str, logs):
         assert t[t["log"] == log]["pareto"].tolist() == s["pareto"].tolist()
-    x, y = s["lag_s_mean"].to_numpy(), s["rms_d2q_mean"].to_numpy()
+    x, y = s["lag_qd_s_mean"].to_numpy(), s["noise_gain_qd_mean"].to_numpy()
     assert s["pareto"].tolist() == pareto_front(x, y).tolist() and s["pareto"].sum() >= 2
-    assert "(mean over the logs, lower is better in both; sorted by lag_s)" in out
+    assert "(mean over the logs, lower is better in both; sorted by lag_qd_s)" in out

@@ -243,12 +243,12 @@ def _ratio(v: Any) -> str:
 
 
 def _print_left_out(report: Any) -> None:
-    """The logs that count once or not at all: given twice, or with a quiet setpoint; the baseline."""
+    """The logs given twice, the logs and axes left out (a quiet setpoint), and the baseline."""
     from rich.text import Text
 
     out = console()
-    for dropped, kept in report.duplicates:
-        out.print(Text(f"counted once: {dropped} has the same content as {kept}"))
+    for later, first in report.duplicates:
+        out.print(Text(f"given twice: {later} has the same content as {first} (it weighs twice)"))
     for q in report.quiet:
         out.print(Text(f"left out of the aggregates: {q['log']} {q['axis']}: the setpoint is {q['why']}"))
     if report.baseline is not None:

@@ -41,7 +41,8 @@ the log's length; their per-second forms (:data:`PER_SECOND_METRICS`) weigh a
 short and a long log alike, and rank by default. Each log's value is also
 divided by the baseline setting's on the same log (``--baseline``, default the
 paper's conventional filter): ``<metric>_vs_baseline`` is the median of those
-ratios. A log given twice (the same content) counts once, with a warning.
+ratios. A log given twice (the same content, :func:`content_hash`) is warned of: it
+weighs twice in every aggregate.
 """
 
 from __future__ import annotations
@@ -321,7 +322,7 @@ class SweepReport:
     """The logs and axes left out of the aggregates because their setpoint is constant or quiet:
     ``log``, ``axis``, ``why`` (:func:`mcs_replay.metrics.quiet_setpoint`)."""
     duplicates: list[tuple[str, str]] = field(default_factory=list)
-    """The logs given twice: (the path dropped, the path kept with the same content)."""
+    """The logs given twice: (a later path, the first path with the same content); each is warned of."""
 
 
 # --------------------------------------------------------------------------------------------------
@@ -1038,22 +1039,24 @@ def content_hash(path: Path) -> str | None:
     return h.hexdigest()
 
 
-def _without_duplicates(job: SweepJob) -> tuple[SweepJob, list[tuple[str, str]]]:
-    """The job with each log's content once (the first path kept), and the (dropped, kept) pairs."""
+def _duplicates(logs: Sequence[Path]) -> list[tuple[str, str]]:
+    """The logs whose content an earlier one has: (the later path, the first with that content).
+
+    Each is warned of: it counts once per time it is given, so it weighs twice in every
+    aggregate (give it once)."""
     seen: dict[str, Path] = {}
-    keep: list[Path] = []
-    dropped: list[tuple[str, str]] = []
-    for p in job.logs:
+    found: list[tuple[str, str]] = []
+    for p in logs:
         digest = content_hash(Path(p))
-        if digest is not None and digest in seen:
-            dropped.append((str(p), str(seen[digest])))
-            warnings.warn(McsReplayWarning(f"{p}: the same content as {seen[digest]} (a log given twice): "
-                                           "counted once"), stacklevel=3)
+        if digest is None:
             continue
-        if digest is not None:
+        if digest in seen:
+            found.append((str(p), str(seen[digest])))
+            warnings.warn(McsReplayWarning(f"{p}: the same content as {seen[digest]} (a log given twice): it "
+                                           "weighs twice in every aggregate; give it once"), stacklevel=3)
+        else:
             seen[digest] = Path(p)
-        keep.append(p)
-    return (replace(job, logs=keep) if dropped else job), dropped
+    return found
 
 
 def _check_outputs(job: SweepJob) -> None:
@@ -1197,7 +1200,7 @@ def run_sweep_job(job: SweepJob, progress: Progress | None = None) -> SweepRepor
         gains = {}
     settings = tuple(expand_grids(grids))
     job, grids, settings, baseline = _with_baseline(job, grids, settings, plant)
-    job, duplicates = _without_duplicates(job)
+    duplicates = _duplicates(job.logs)
     metrics = metric_table(closed)
     ranked_by = job.metric or DEFAULT_METRIC["closed" if closed else "open"]
     ranked = [m.name for m in metrics if m.lower_is_better is not None]
