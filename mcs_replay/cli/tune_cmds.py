@@ -65,6 +65,10 @@ def tune(
         help="Evaluations: N // particles iterations (the paper: 20 x 30 = 600).")] = 600,
     particles: Annotated[int, typer.Option("--particles", metavar="P", help="The swarm's size.")] = 20,
     seed: Annotated[int, typer.Option("--seed", help="Seeds the swarm and the noise.")] = 0,
+    restarts: Annotated[int, typer.Option(
+        "--restarts", metavar="K", min=1,
+        help="Run the swarm K times, from seeds SEED .. SEED+K-1 (each with the whole --budget; the noise "
+        "keeps --seed), keep the best and say whether they agree (a convergence check).")] = 1,
     setpoint_mode: SetpointModeOpt = None,
     frame: FrameOpt = None,
     kinematics: KinematicsOpt = None,
@@ -103,7 +107,7 @@ def tune(
         particles=particles, seed=seed, setpoint_mode=setpoint_mode, frame=parse_frame(frame),
         kinematics=kinematics, mode=mode,
         noise=parse_noise(noise, seed), plant_params=plant_params, read=read, window=window,
-        json_out=json_out, cluster=cluster, step_detection=step_detection(steps))
+        json_out=json_out, cluster=cluster, step_detection=step_detection(steps), restarts=restarts)
     stages = Stages(quiet)
     try:
         report = run_tune_job(job, progress=stages)
@@ -133,7 +137,14 @@ def _print_tune(report: Any) -> None:
              f"{r.metric} after:  {r.best_value:.6g} ({change:+.1f} %)"]
     if r.recorded_value is not None:
         lines.append(f"{r.metric} of the recorded response: {r.recorded_value:.6g}")
-    lines.append(f"{r.evaluations} evaluations: {r.iterations} iterations of the swarm and the start")
+    if len(getattr(r, "restarts", [])) > 1:
+        lines.append(f"{r.evaluations} evaluations: {len(r.restarts)} swarms of {r.iterations} iterations "
+                     "and the start")
+        lines += [f"  seed {x['seed']}: {r.metric} {x['best_value']:.6g}  --run '{x['spec']}'"
+                  for x in r.restarts]
+        lines.append(r.convergence)
+    else:
+        lines.append(f"{r.evaluations} evaluations: {r.iterations} iterations of the swarm and the start")
     for line in lines:
         typer.echo(line)
     for line in _tune_notes(r):

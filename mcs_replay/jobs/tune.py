@@ -309,6 +309,9 @@ class TuneJob(Sampling):
     step_detection: StepDetection = DEFAULT_DETECTION
     """What counts as a step of a setpoint (``--steps``): the steps are found once per log and setpoint, and
     every candidate (and the recorded response) is measured on them, as in ``replay``."""
+    restarts: int = 1
+    """``--restarts K``: K searches from seeds ``seed`` .. ``seed + K - 1`` (each of ``budget``); the best
+    is kept and the report says whether they agree (:attr:`TuneReport.convergence`)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -349,6 +352,11 @@ class TuneReport:
     """How the objective combines logs and axes."""
     model: dict[str, str] = field(default_factory=dict)
     """``setpoint_mode``, ``kinematics`` and ``frame`` (the logs' frames, ``/``-joined when they differ)."""
+    restarts: list[dict[str, Any]] = field(default_factory=list)
+    """One per search (``--restarts``): ``seed``, ``best_value``, ``best`` (params), ``spec``,
+    ``evaluations``."""
+    convergence: str = ""
+    """With several restarts: ``converged: ...`` or ``not converged: ...`` (one line); ``""`` with one."""
 
     def to_json(self) -> dict[str, Any]:
         """The report as a JSON-ready dict (no NaN: non-finite values become None).
@@ -374,6 +382,7 @@ class TuneReport:
             "best": {"params": self.best, "value": self.best_value, "spec": self.best_spec},
             "recorded_value": self.recorded_value, "per_log": self.per_log, "history": self.history,
             "evaluations": self.evaluations, "iterations": self.iterations, **self.model,
+            "restarts": self.restarts, "convergence": self.convergence,
         })
 
 
@@ -753,11 +762,6 @@ def run_tune_job(job: TuneJob, *, progress: Progress | None = None) -> TuneRepor
     except ImportError:
         raise SpecError("tune needs the optimizer pymoo: pip install 'mcs-replay[tune]'",
                         where="tune") from None
-    from pymoo.algorithms.soo.nonconvex.pso import PSO
-    from pymoo.core.evaluator import Evaluator
-    from pymoo.core.problem import Problem
-    from pymoo.operators.sampling.lhs import LHS
-    from pymoo.problems.static import StaticProblem
 
     from ..sim.registry import apply_kinematics, build_runs, get_plant, load_plant_params
     from ..spec import parse_run_spec
@@ -841,38 +845,24 @@ def run_tune_job(job: TuneJob, *, progress: Progress | None = None) -> TuneRepor
         start_spec = base_spec.text
         recorded = _recorded_value(logs, job.metric, plant)
 
-        lo_hi_problem = Problem(n_var=len(names), n_obj=1, xl=xl, xu=xu)
-        rng = np.random.default_rng(job.seed)
-        X0 = LHS().do(lo_hi_problem, particles, random_state=rng).get("X")
-        X0[0] = np.clip(x_start, xl, xu)
         if np.any(x_start < xl) or np.any(x_start > xu):
             progress.info("the start lies outside the bounds; the swarm starts from it clipped")
-        algorithm = PSO(pop_size=particles, sampling=X0)
-        algorithm.setup(lo_hi_problem, termination=("n_gen", iterations), seed=int(job.seed), verbose=False)
-
-        best_value, best_vals, best_spec = start_value, dict(start), start_spec
-        best_comp = comp.copy()
-        evaluations = 1
-        history: list[dict[str, Any]] = []
-        it = 0
-        while algorithm.has_next():
-            it += 1
-            progress.stage(f"iteration {it}/{iterations}: best {best_value:.6g}")
-            # pymoo's adaptation, tiny swarms
-            with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-                pop = algorithm.ask()
-            X = pop.get("X")
-            f, vals, specs = problem.evaluate(X)
-            evaluations += len(f)
-            Evaluator().eval(StaticProblem(lo_hi_problem, F=f[:, None]), pop)
-            with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-                algorithm.tell(infills=pop)
-            i = int(np.argmin(f))
-            if f[i] < best_value:
-                best_value, best_vals, best_spec = float(f[i]), vals[i], specs[i]
-                best_comp = None
-            history.append({"iteration": it, "evaluations": evaluations, "iteration_best": float(f[i]),
-                            "best": best_value, "params": dict(best_vals), "spec": best_spec})
+        restarts = int(job.restarts)
+        if restarts < 1:
+            raise SpecError(f"--restarts must be >= 1, got {job.restarts!r}", where="--restarts")
+        runs: list[dict[str, Any]] = []
+        for r in range(restarts):
+            seed = int(job.seed) + r
+            tag = f"seed {seed}: " if restarts > 1 else ""
+            found = _search(problem, xl, xu, x_start, particles, iterations, seed, start_value, start,
+                            start_spec, progress, tag)
+            runs.append({"seed": seed, **found})
+        winner = min(runs, key=lambda x: x["best_value"])  # the first seed on a tie
+        best_value, best_vals, best_spec = winner["best_value"], winner["best"], winner["spec"]
+        history = winner["history"]
+        evaluations = 1 + sum(x["evaluations"] for x in runs)
+        best_comp = comp.copy() if best_spec == start_spec else None
+        convergence = _convergence(runs, bounds) if restarts > 1 else ""
         if best_comp is None:
             (best_run,) = build_runs(plant, [best_spec])
             best_comp = problem.simulate([best_run])[0][0]
@@ -883,19 +873,93 @@ def run_tune_job(job: TuneJob, *, progress: Progress | None = None) -> TuneRepor
                 per_log.append({"log": ld.name, "axis": axis, "frame": ld.frame, "start": float(comp[c]),
                                 "best": float(best_comp[c])})
                 c += 1
-        progress.info(f"{evaluations} evaluations ({iterations} iterations x {particles} particles, "
-                      "and the start)")
+        progress.info(f"{evaluations} evaluations ({iterations} iterations x {particles} particles"
+                      + (f" x {restarts} seeds" if restarts > 1 else "") + ", and the start)")
         report = TuneReport(names=tuple(names), bounds=bounds, start=start, start_value=start_value,
                             start_spec=start_spec, best=best_vals, best_value=best_value, best_spec=best_spec,
                             per_log=per_log, recorded_value=recorded, history=history,
                             evaluations=evaluations, iterations=iterations, metric=job.metric,
-                            model={"setpoint_mode": setpoint_mode,
+                            restarts=[{k: v for k, v in x.items() if k != "history"} for x in runs],
+                            convergence=convergence, model={"setpoint_mode": setpoint_mode,
                                    "kinematics": str(getattr(params, "kinematics", "")),
                                    "frame": "/".join(dict.fromkeys(ld.frame for ld in logs if ld.frame))})
         if job.json_out is not None:
             _write_json(job.json_out, report, job)
             progress.info(f"wrote {job.json_out}")
         return report
+
+
+def _search(problem: Any, xl: np.ndarray, xu: np.ndarray, x_start: np.ndarray, particles: int,
+            iterations: int, seed: int, start_value: float, start: dict[str, float], start_spec: str,
+            progress: Progress, tag: str = "") -> dict[str, Any]:
+    """One particle swarm from ``seed``: its best (``best_value``, ``best``, ``spec``), ``history`` and
+    ``evaluations``; progress reports each iteration once it has finished, with the best so far."""
+    from pymoo.algorithms.soo.nonconvex.pso import PSO
+    from pymoo.core.evaluator import Evaluator
+    from pymoo.core.problem import Problem
+    from pymoo.operators.sampling.lhs import LHS
+    from pymoo.problems.static import StaticProblem
+
+    lo_hi_problem = Problem(n_var=len(xl), n_obj=1, xl=xl, xu=xu)
+    rng = np.random.default_rng(seed)
+    X0 = LHS().do(lo_hi_problem, particles, random_state=rng).get("X")
+    X0[0] = np.clip(x_start, xl, xu)
+    algorithm = PSO(pop_size=particles, sampling=X0)
+    algorithm.setup(lo_hi_problem, termination=("n_gen", iterations), seed=int(seed), verbose=False)
+    best_value, best_vals, best_spec = start_value, dict(start), start_spec
+    evaluations = 0
+    history: list[dict[str, Any]] = []
+    it = 0
+    while algorithm.has_next():
+        it += 1
+        # pymoo's adaptation, tiny swarms
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            pop = algorithm.ask()
+        X = pop.get("X")
+        f, vals, specs = problem.evaluate(X)
+        evaluations += len(f)
+        Evaluator().eval(StaticProblem(lo_hi_problem, F=f[:, None]), pop)
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            algorithm.tell(infills=pop)
+        i = int(np.argmin(f))
+        if f[i] < best_value:
+            best_value, best_vals, best_spec = float(f[i]), vals[i], specs[i]
+        history.append({"iteration": it, "evaluations": evaluations, "iteration_best": float(f[i]),
+                        "best": best_value, "params": dict(best_vals), "spec": best_spec})
+        # the iteration just finished: its own best and the best so far
+        progress.stage(f"{tag}iteration {it}/{iterations} done: best {best_value:.6g} "
+                       f"(this iteration {float(f[i]):.6g})")
+    return {"best_value": best_value, "best": dict(best_vals), "spec": best_spec, "history": history,
+            "evaluations": evaluations}
+
+
+CONVERGED_VALUE = 0.01
+"""Restarts agree when their best values are within this fraction of the best ..."""
+CONVERGED_PARAM = 0.05
+"""... and each best parameter within this fraction of its search span of the best run's."""
+
+
+def _convergence(runs: Sequence[dict[str, Any]], bounds: dict[str, tuple[float, float]]) -> str:
+    """One line: whether the restarts found the same optimum (:data:`CONVERGED_VALUE`,
+    :data:`CONVERGED_PARAM`), and if not where they differ."""
+    values = np.array([r["best_value"] for r in runs], dtype=np.float64)
+    best = runs[int(np.argmin(values))]
+    scale = abs(float(np.min(values))) or 1.0
+    spread = float(np.max(values) - np.min(values)) / scale
+    far = []
+    for name, (lo, hi) in bounds.items():
+        span = hi - lo
+        vals = [float(r["best"].get(name, math.nan)) for r in runs]
+        d = max(abs(v - float(best["best"].get(name, math.nan))) for v in vals) / span if span > 0 else 0.0
+        if not d <= CONVERGED_PARAM:
+            far.append(f"{name} {min(vals):.4g}..{max(vals):.4g} ({d:.0%} of its span)")
+    seeds = f"{runs[0]['seed']}..{runs[-1]['seed']}"
+    if spread <= CONVERGED_VALUE and not far:
+        return (f"converged: {len(runs)} restarts (seeds {seeds}) agree: best values within {spread:.2%}, "
+                f"parameters within {CONVERGED_PARAM:.0%} of their spans")
+    why = [f"best values {float(np.min(values)):.6g}..{float(np.max(values)):.6g} ({spread:.1%} apart)"]
+    return (f"not converged: {len(runs)} restarts (seeds {seeds}) disagree: " + "; ".join(why + far)
+            + ": raise --budget or narrow --bounds; the best of them is kept")
 
 
 def _recorded_value(logs: Sequence[_LogData], metric: str, plant: Any) -> float | None:
