@@ -100,11 +100,12 @@ def rms(a: np.ndarray) -> float:
     return float(np.sqrt(np.mean(a * a))) if a.size else float("nan")
 
 
-def best_lag(x: np.ndarray, q: np.ndarray, h0: float, max_lag_s: float = 1.0) -> float:
+def best_lag(x: np.ndarray, q: np.ndarray, h0: float, max_lag_s: float = 1.0, *, lead: bool = False) -> float:
     """The delay, s, that best aligns ``q`` with ``x``: argmin over L of mean (q[k] - x[k-L])².
 
-    Searched over whole ticks from 0 to ``max_lag_s`` and refined between ticks
-    by a parabola through the three smallest errors.
+    Searched over whole ticks from 0 to ``max_lag_s`` (with ``lead``, from
+    ``-max_lag_s``: q may lead x) and refined between ticks by a parabola through
+    the three smallest errors.
 
     The errors of every lag come from one FFT cross-correlation and cumulative
     sums (O(n log n), not O(n × lags)); the lags whose error is within a
@@ -121,11 +122,14 @@ def best_lag(x: np.ndarray, q: np.ndarray, h0: float, max_lag_s: float = 1.0) ->
         Tick period, s.
     max_lag_s : float
         The longest delay searched, s.
+    lead : bool
+        Also search negative delays (q ahead of x); without it a generator that
+        leads, or lags by less than the search resolves, is measured at exactly 0.
 
     Returns
     -------
     float
-        The delay, s (0 when ``x`` is constant or too short to search).
+        The delay, s (negative: q leads; 0 when ``x`` is constant or too short to search).
     """
     x = np.asarray(x, dtype=np.float64)
     q = np.asarray(q, dtype=np.float64)
@@ -134,14 +138,18 @@ def best_lag(x: np.ndarray, q: np.ndarray, h0: float, max_lag_s: float = 1.0) ->
     if lmax < 1 or np.ptp(x) == 0.0:
         return 0.0
     err = _lag_errors(x, q, lmax)
+    low = 0
+    if lead:  # err[j] is delay j - lmax: mean (x[k] - q[k-L])² is q ahead of x by L
+        err = np.concatenate([_lag_errors(q, x, lmax)[:0:-1], err])
+        low = -lmax
     i = int(np.argmin(err))
     frac = 0.0
-    if 0 < i < lmax:
+    if 0 < i < err.size - 1:
         a, b, c = err[i - 1], err[i], err[i + 1]
         den = a - 2.0 * b + c
         if den > 0:
             frac = 0.5 * (a - c) / den
-    return float((i + frac) * h0)
+    return float((i + low + frac) * h0)
 
 
 _DIRECT_LAGS = 32
@@ -210,8 +218,11 @@ CHOICES: tuple[str, ...] = (
     "only for scoring: no causal generator can reproduce it, so no generator's q̇ lag or error is 0 by "
     "construction, and a staircase setpoint (a 20 Hz setpoint held on 250 Hz ticks) is smoothed over at "
     "least one of its own samples, so its steps do not count as spikes of velocity.",
-    "The q̇ lag is metrics.best_lag of q̇ against that reference derivative (the same search as q's lag "
-    "against the setpoint); the q̇ error is the RMS over the ticks of q̇ minus the reference derivative.",
+    "The lags of q (lag_s, against the setpoint) and of q̇ (lag_qd_s, against the reference derivative) "
+    "are the magnitude of metrics.best_lag with lead=True: the delay searched from -max to +max, so a "
+    "generator that leads (an end-point polynomial fit of order >= 2) or lags by less than a tick is "
+    "measured as it is, not floored at exactly 0, and a lead counts as much as a lag. The q̇ error is the "
+    "RMS over the ticks of q̇ minus the reference derivative.",
     "The noise gain of an output (q, q̇, q̈) is its standard deviation per standard deviation of white "
     "noise added to the setpoint, one independent sample per tick, in steady state. For a linear "
     "generator it is the H2 norm of the output's impulse response (filters.batch.noise_gains, exact); "

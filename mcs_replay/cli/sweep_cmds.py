@@ -217,7 +217,7 @@ def _print_best(report: Any) -> None:
             cells += ["undefined" if why and b[k] != b[k] else fmt(b[k])
                       for k in (_STAT_COLUMNS if n_logs > 1 else ("mean",))]
             if nan_col:
-                cells.append(f"{b['n_undefined']} logs" if b.get("n_undefined") else "")
+                cells.append(_logs(b.get("n_undefined", 0)))
             if report.baseline is not None:
                 cells.append(_ratio(b.get("vs_baseline")))
             if report.closed_loop:
@@ -235,6 +235,11 @@ def _print_best(report: Any) -> None:
             notes += [f"  {', '.join(names)}: {where}" for where, names in edges.items()]
         for line in notes:
             out.print(Text(line))
+
+
+def _logs(n: int) -> str:
+    """``3 logs`` (``""`` for none): where a metric is undefined, left out of the summaries."""
+    return f"{n} log{'s' if n > 1 else ''}" if n else ""
 
 
 def _ratio(v: Any) -> str:
@@ -362,7 +367,7 @@ def _print_ranking(report: Any) -> None:
             cells = [str(r["rank"]), r["setting"]]
             cells += [fmt(r[k]) for k in (_STAT_COLUMNS if n_logs > 1 else ("mean",))]
             if nan_col:
-                cells.append(f"{r['n_undefined']} logs" if r.get("n_undefined") else "")
+                cells.append(_logs(r.get("n_undefined", 0)))
             if report.baseline is not None:
                 cells.append(_ratio(r.get("vs_baseline")))
             if report.closed_loop:

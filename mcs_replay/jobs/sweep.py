@@ -97,10 +97,12 @@ __all__ = [
 ]
 
 OPEN_LOOP_METRICS: tuple[Metric, ...] = (
-    Metric("lag_s", "s", "the delay that best aligns q with the setpoint (metrics.best_lag)", True),
+    Metric("lag_s", "s", "the delay that best aligns q with the setpoint (|metrics.best_lag|, a lead "
+           "searched too and counted as a lag)", True),
     Metric("rms_error", "x", "tracking error: RMS over the ticks of q - x", True),
-    Metric("lag_qd_s", "s", "the delay that best aligns q̇ with the reference derivative (the derivative "
-           "of the zero-phase smoothed setpoint, metrics.reference_derivative; used only for scoring)", True),
+    Metric("lag_qd_s", "s", "the delay (|metrics.best_lag|, a lead too) that best aligns q̇ with the "
+           "reference derivative (the derivative of the zero-phase smoothed setpoint, "
+           "metrics.reference_derivative; used only for scoring)", True),
     Metric("rms_error_qd", "x/s", "q̇'s error: RMS over the ticks of q̇ minus the reference derivative",
            True),
     Metric("rms_qd", "x/s", "RMS of q̇", True),
@@ -390,8 +392,12 @@ def _open_loop_metrics(settings: Sequence[Setting], x: np.ndarray, q0: float, h0
         lag = ramp_lag(forms[i]) * h0 if i in forms else 0.0
         return max(1.0, 4.0 * lag) if math.isfinite(lag) else 1.0
 
+    def lag(ref: np.ndarray, y: np.ndarray, i: int) -> float:
+        # the magnitude of the best delay, a lead searched too (metrics.CHOICES)
+        return abs(best_lag(ref, y, h0, lag_window(i), lead=True))
+
     def rate_metrics(i: int, qd: np.ndarray) -> dict[str, float]:
-        return {"lag_qd_s": best_lag(xd_ref, qd, h0, lag_window(i)), "rms_error_qd": rms(qd - xd_ref)}
+        return {"lag_qd_s": lag(xd_ref, qd, i), "rms_error_qd": rms(qd - xd_ref)}
 
     batched = [i for i in forms if forms[i].order <= MAX_BATCH_ORDER]
     chunk = max(LANES, (_CHUNK_BYTES // (3 * 8 * n)) // LANES * LANES)
@@ -402,7 +408,7 @@ def _open_loop_metrics(settings: Sequence[Setting], x: np.ndarray, q0: float, h0
             assert st.q is not None and st.qd is not None
             for j, i in enumerate(idx):
                 g = noise_gains(forms[i])
-                out[i] = {"lag_s": best_lag(x, st.q[j], h0, lag_window(i)),
+                out[i] = {"lag_s": lag(x, st.q[j], i),
                           "rms_error": float(st.rms_error[j]), **rate_metrics(i, st.qd[j]),
                           "rms_qd": float(st.rms_qd[j]), "peak_qd": float(st.peak_qd[j]),
                           "rms_qdd": float(st.rms_qdd[j]), "peak_qdd": float(st.peak_qdd[j]),
@@ -418,7 +424,7 @@ def _open_loop_metrics(settings: Sequence[Setting], x: np.ndarray, q0: float, h0
         g = (noise_gains(forms[i]) if i in forms
              else measured_noise_gains(lambda v, gen=gen, p=params: tuple(gen(v, h0, q0=q0, **p)), x))
         stats = output_stats(x, h0, res)
-        out[i] = {"lag_s": best_lag(x, res.q, h0, lag_window(i)), "rms_error": stats.pop("rms_error"),
+        out[i] = {"lag_s": lag(x, res.q, i), "rms_error": stats.pop("rms_error"),
                   **rate_metrics(i, np.asarray(res.qd, dtype=np.float64)), **stats,
                   "rms_d2q": rms_d2q(res.q, h0), "noise_gain_q": float(g[0]), "noise_gain_qd": float(g[1]),
                   "noise_gain_qdd": float(g[2])}
@@ -1582,8 +1588,11 @@ def _log_names(logs: Sequence[Path]) -> list[str]:
     depth = [1] * len(logs)
     while True:
         names = ["/".join(pp[-d:]) for pp, d in zip(parts, depth, strict=True)]
-        clash = {n for n in names if names.count(n) > 1}
-        grow = [i for i, n in enumerate(names) if n in clash and depth[i] < len(parts[i])]
+        paths: dict[str, set[tuple[str, ...]]] = {}
+        for n, pp in zip(names, parts, strict=True):
+            paths.setdefault(n, set()).add(pp)
+        # a name two different paths share: both grow by a folder (one path given twice does not)
+        grow = [i for i, n in enumerate(names) if len(paths[n]) > 1 and depth[i] < len(parts[i])]
         if not grow:
             break
         for i in grow:
