@@ -315,7 +315,8 @@ def test_open_loop_sweep_on_the_csv_sample_table_read_back(capsys, tmp_path):
     fd_rows = t[t["filter"] == "fd"]
     assert np.all(fd_rows["lag_s"] == 0) and np.all(fd_rows["rms_error"] == 0)  # fd's q is the setpoint
     # nonlinear: no closed form, measured (metrics.measured_noise_gains)
-    assert (t.loc[t["setting"] == "levant", ["noise_gain_q", "noise_gain_qd", "noise_gain_qdd"]] > 0).all(None)
+    gains = t.loc[t["setting"] == "levant", ["noise_gain_q", "noise_gain_qd", "noise_gain_qdd"]]
+    assert (gains > 0).all(None)
     assert t.loc[t["setting"] == "sg[window=25]", "noise_gain_qd"].iloc[0] == pytest.approx(
         FILTERS["sg"].describe(1 / 200, {"window": 25})["noise_gain_qd"])
     s = pd.read_csv(summary)

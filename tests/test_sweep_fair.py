@@ -92,7 +92,8 @@ def _zero_by_construction(report) -> set[tuple[str, str]]:
 def test_no_setting_wins_an_open_loop_metric_by_construction(tmp_path):
     logs = _heli_variants(tmp_path)
     job = SweepJob(logs=[logs["full"], logs["short"], logs["constant"]],
-                   setpoints=[parse_signal_spec("setpoint")], measured=[parse_signal_spec("angle")], grids=GRIDS, summary=tmp_path / "s.csv")
+                   setpoints=[parse_signal_spec("setpoint")],
+                   measured=[parse_signal_spec("angle")], grids=GRIDS, summary=tmp_path / "s.csv")
     report = run_sweep_job(job)
     zero = _zero_by_construction(report)
     # the degenerate values are real (kept as computed) ...
@@ -164,7 +165,8 @@ def test_no_setting_wins_a_closed_loop_metric_by_construction_and_nan_stays_fini
     assert "top 10" not in out  # no --metric: the best table and the front
     assert "Pareto front — angle: iae_per_s against effort_tv_per_s" in out
     report = run_sweep_job(SweepJob(logs=[logs["full"], logs["settled"]],
-                                    setpoints=[parse_signal_spec("setpoint")], plant="helicopter", grids=["mcs:h=0.05|0.1|0.2", "fd:tau=0|0.01"]))
+                                    setpoints=[parse_signal_spec("setpoint")], plant="helicopter",
+                                    grids=["mcs:h=0.05|0.1|0.2", "fd:tau=0|0.01"]))
     assert report.ranked_by == "istae_per_s" and all(math.isfinite(r["mean"]) for r in report.ranking)
     zero = _zero_by_construction(report)
     for metric, b in _best(report).items():
@@ -236,7 +238,8 @@ def test_quiet_setpoints():
 
 def test_every_open_loop_metric_is_documented_and_each_generator_gets_each():
     report = run_sweep_job(SweepJob(logs=[HOPS],
-                                    setpoints=[parse_signal_spec("roll=vehicle_rates_setpoint.roll")], grids=["mcs", "fd", "levant", "ruckig"], baseline="none"))
+                                    setpoints=[parse_signal_spec("roll=vehicle_rates_setpoint.roll")],
+                                    grids=["mcs", "fd", "levant", "ruckig"], baseline="none"))
     names = [m.name for m in OPEN_LOOP_METRICS]
     assert {"lag_s", "rms_error", "lag_qd_s", "rms_error_qd", "noise_gain_qd", "noise_gain_qdd"} <= set(names)
     for r in report.rows:

@@ -41,7 +41,8 @@ H0 = 0.02
 def _hops_job(tmp_path: Path | None = None, **kw) -> SweepJob:
     # no baseline unless asked: these tests count the settings of their grids
     return SweepJob(logs=[HOPS], setpoints=[parse_signal_spec("roll=vehicle_rates_setpoint.roll")],
-                    grids=kw.pop("grids", ["mcs:ratio=0.01:0.5:50"]), baseline=kw.pop("baseline", "none"), **kw)
+                    grids=kw.pop("grids", ["mcs:ratio=0.01:0.5:50"]), baseline=kw.pop("baseline", "none"),
+                    **kw)
 
 
 # --------------------------------------------------------------------------------------------------
