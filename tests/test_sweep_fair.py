@@ -259,7 +259,8 @@ def test_baseline_ratios_default_and_given(tmp_path, capsys):
     assert code == 0, err
     s = pd.read_csv(tmp_path / "s.csv").set_index("setting")
     t = pd.read_csv(tmp_path / "t.csv")
-    assert "baseline fd" in s.index and "baseline: baseline fd" in out  # the paper's conventional filter
+    assert "baseline fd" in s.index  # the paper's conventional filter
+    assert "divided by baseline fd's on that log" in out
     assert (s.loc["baseline fd", "rms_error_qd_vs_baseline"]) == 1.0
     # the ratio is the median over the logs of each log's value over the baseline's on that log
     for label in ("mcs[ratio=0.05]", "mcs[ratio=0.2]"):

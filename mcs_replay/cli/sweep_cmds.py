@@ -257,8 +257,8 @@ def _print_left_out(report: Any) -> None:
     for q in report.quiet:
         out.print(Text(f"left out of the aggregates: {q['log']} {q['axis']}: the setpoint is {q['why']}"))
     if report.baseline is not None:
-        out.print(Text(f"baseline: {report.baseline} (vs baseline: the median over the logs of each log's "
-                       "value divided by the baseline's)"))
+        out.print(Text(f"vs baseline: each log's value divided by {report.baseline}'s on that log, the "
+                       "median over the logs"))
 
 
 def _print_excluded(report: Any) -> None:

@@ -1205,6 +1205,7 @@ def run_sweep_job(job: SweepJob, progress: Progress | None = None) -> SweepRepor
         grids = [parse_grid_spec(t) for t in job.grids]
         gains = {}
     settings = tuple(expand_grids(grids))
+    n_grid = len(settings)
     job, grids, settings, baseline = _with_baseline(job, grids, settings, plant)
     duplicates = _duplicates(job.logs)
     metrics = metric_table(closed)
@@ -1240,7 +1241,8 @@ def run_sweep_job(job: SweepJob, progress: Progress | None = None) -> SweepRepor
     from .executor import make_executor
 
     with make_executor(workers, job.cluster) as executor:
-        progress.info(f"{len(settings)} setting{'s' if len(settings) > 1 else ''} × {len(job.logs)} "
+        added = f" + {baseline}" if len(settings) > n_grid else ""
+        progress.info(f"{n_grid} setting{'s' if n_grid > 1 else ''}{added} × {len(job.logs)} "
                       f"log{'s' if len(job.logs) > 1 else ''}"
                       + (f", {plant.name} closed loop" if plant is not None else ", open loop")
                       + (f", {executor.description}" if executor.workers > 1 or job.cluster else ""))
