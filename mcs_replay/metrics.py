@@ -123,8 +123,9 @@ def best_lag(x: np.ndarray, q: np.ndarray, h0: float, max_lag_s: float = 1.0, *,
     max_lag_s : float
         The longest delay searched, s.
     lead : bool
-        Also search negative delays (q ahead of x); without it a generator that
-        leads, or lags by less than the search resolves, is measured at exactly 0.
+        Also search negative delays (q ahead of x) when the best delay >= 0 is 0;
+        without it a generator that leads, or lags by less than the search
+        resolves, is measured at exactly 0.
 
     Returns
     -------
@@ -139,7 +140,9 @@ def best_lag(x: np.ndarray, q: np.ndarray, h0: float, max_lag_s: float = 1.0, *,
         return 0.0
     err = _lag_errors(x, q, lmax)
     low = 0
-    if lead:  # err[j] is delay j - lmax: mean (x[k] - q[k-L])² is q ahead of x by L
+    if lead and int(np.argmin(err)) == 0:
+        # the best delay >= 0 is 0: q may lead. err[j] is then delay j - lmax (mean (x[k] - q[k-L])²
+        # is q ahead of x by L); a best delay > 0 is a lag, the usual case, searched once
         err = np.concatenate([_lag_errors(q, x, lmax)[:0:-1], err])
         low = -lmax
     i = int(np.argmin(err))

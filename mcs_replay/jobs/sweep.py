@@ -637,12 +637,27 @@ def _summaries(values: np.ndarray, skip: np.ndarray | None = None) -> dict[str, 
     none = np.all(np.isnan(v), axis=1)
     v[none] = 0.0  # filled below with NaN; keeps the nan-reductions quiet
     with np.errstate(invalid="ignore"):  # inf - inf in a median of infinities (a diverged run's inf)
-        out = {"mean": np.nanmean(v, axis=1), "median": np.nanmedian(v, axis=1),
-               "p90": np.nanpercentile(v, 90.0, axis=1), "worst": np.nanmax(v, axis=1)}
+        ranked = np.sort(v, axis=1)  # NaN last
+        out = {"mean": np.nanmean(v, axis=1), "median": _quantile(ranked, 0.5),
+               "p90": _quantile(ranked, 0.9), "worst": np.nanmax(v, axis=1)}
     for x in out.values():
         x[none] = np.nan
     out["n_undefined"] = undefined.sum(axis=1)
     return out
+
+
+def _quantile(ranked: np.ndarray, q: float) -> np.ndarray:
+    """Per row of ``ranked`` (each sorted, NaN last), the ``q`` quantile of its non-NaN values, linearly
+    interpolated between order statistics as ``numpy.nanquantile`` does (vectorised: that one loops rows)."""
+    n = np.sum(~np.isnan(ranked), axis=1)
+    pos = q * np.maximum(n - 1, 0)
+    lo = np.floor(pos).astype(np.int64)
+    hi = np.minimum(lo + 1, np.maximum(n - 1, 0))
+    rows = np.arange(ranked.shape[0])
+    a, b = ranked[rows, lo], ranked[rows, hi]
+    frac = pos - lo
+    with np.errstate(invalid="ignore"):
+        return np.where((frac > 0) & (a != b), a + (b - a) * frac, a)
 
 
 def _not_applicable(row: dict[str, Any]) -> set[str]:
