@@ -222,9 +222,10 @@ CHOICES: tuple[str, ...] = (
     "construction, and a staircase setpoint (a 20 Hz setpoint held on 250 Hz ticks) is smoothed over at "
     "least one of its own samples, so its steps do not count as spikes of velocity.",
     "The lags of q (lag_s, against the setpoint) and of q̇ (lag_qd_s, against the reference derivative) "
-    "are the magnitude of metrics.best_lag with lead=True: the delay searched from -max to +max, so a "
-    "generator that leads (an end-point polynomial fit of order >= 2) or lags by less than a tick is "
-    "measured as it is, not floored at exactly 0, and a lead counts as much as a lag. The q̇ error is the "
+    "are the magnitude of metrics.best_lag with lead=True: where the best delay >= 0 is 0 the search goes "
+    "on over leads, so a generator that leads (an end-point polynomial fit of order >= 2) or lags by less "
+    "than a tick is measured as it is, not floored at exactly 0, and a lead counts as much as a lag. The "
+    "q̇ error is the "
     "RMS over the ticks of q̇ minus the reference derivative.",
     "The noise gain of an output (q, q̇, q̈) is its standard deviation per standard deviation of white "
     "noise added to the setpoint, one independent sample per tick, in steady state. For a linear "
