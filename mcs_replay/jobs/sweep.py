@@ -17,8 +17,9 @@ Logs run in parallel over ``jobs`` worker processes, or on a Dask cluster
 and the client ships each log's selected signals, so the workers need not see
 the files); :mod:`mcs_replay.jobs.executor` is the one place that knows how. Either
 way the results are those of a run in this process. The result has one row
-per log × setting × axis, the mean, median and worst over the logs per setting
-and axis, and the best setting per metric.
+per log × setting × axis, the mean, median, p90 and worst over the logs per
+setting and axis, the best setting per metric, the ranking by one metric and the
+Pareto front of two.
 
 **Steps.** The steps of each setpoint are found once per log
 (:func:`mcs_replay.metrics.detect_steps` with the job's ``step_detection``, from
