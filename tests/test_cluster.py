@@ -100,7 +100,7 @@ def test_open_loop_sweep_on_the_cluster_equals_the_local_run_and_moves_the_bar(c
         remote = run_sweep_job(replace(j, cluster=cluster), bar)
         assert _same_rows(remote.rows, local.rows)
         assert _same_rows(remote.best, local.best)
-        assert bar.total == bar.done == 2 * 46
+        assert bar.total == bar.done == 2 * (46 + 1)  # and the baseline setting
         assert any("Dask cluster" in line for line in bar.lines)
 
 

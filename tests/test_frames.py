@@ -140,7 +140,7 @@ def test_sweep_and_tune_fly_the_px4_takeoff_in_the_models_frame_as_replay_does(t
               "window": Window(end_s=23.0)}
     rep = run_replay_job(ReplayJob(log=EVENTS, runs=["mcs:ratio=0.06"], **common))
     sw = run_sweep_job(SweepJob(logs=[EVENTS], grids=["mcs:ratio=0.06"], kinematics="paper",
-                                rrd=tmp_path / "s.rrd", **common))
+                                rrd=tmp_path / "s.rrd", baseline="none", **common))
     assert sw.logs[0]["frame"] == "ned" and sw.logs[0]["frame_reason"] == "a PX4 ULog"
     (row,) = sw.rows
     assert (row["frame"], row["kinematics"], row["setpoint_mode"]) == ("ned", "paper", "position")

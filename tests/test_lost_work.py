@@ -68,7 +68,7 @@ def test_a_sweep_with_a_worker_killed_mid_way_gives_the_undisturbed_table(capsys
     assert "mcs-replay: warning: a worker process died" in err
     assert (tmp_path / "hit.csv").read_bytes() == (tmp_path / "calm.csv").read_bytes()
     assert out_hit == out_calm
-    assert len((tmp_path / "calm.csv").read_text().splitlines()) == 1 + 4 * 10
+    assert len((tmp_path / "calm.csv").read_text().splitlines()) == 1 + 4 * (10 + 1)  # and the baseline
 
 
 def test_a_sweep_on_a_dask_cluster_with_a_worker_killed_mid_way_gives_the_undisturbed_table(
