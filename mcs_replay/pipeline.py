@@ -7,13 +7,14 @@ objects, writers take the :class:`PipelineResult`.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from .exceptions import InputError, McsReplayError
 from .filters import FilterOutput
+from .filters._jit import plain_fits
 from .signals import SignalPair
 from .spec import FilterSpec, assign_labels
 from .ticks import HeldSignals, RateChoice, TickGrid, Window, hold_pairs
@@ -117,7 +118,8 @@ def run_pipeline(pairs: Sequence[SignalPair], specs: Sequence[FilterSpec], *,
     return run_filters(held, specs)
 
 
-def run_filters(held: HeldSignals, specs: Sequence[FilterSpec]) -> PipelineResult:
+def run_filters(held: HeldSignals, specs: Sequence[FilterSpec], *,
+                done: Callable[[int, int], None] | None = None) -> PipelineResult:
     """Run every generator on setpoints already held at the ticks (:func:`~mcs_replay.ticks.hold_pairs`).
 
     Each generator starts at the measured state held at the first tick, or at the setpoint where
@@ -129,6 +131,9 @@ def run_filters(held: HeldSignals, specs: Sequence[FilterSpec]) -> PipelineResul
         The grid and the held setpoints and measured states.
     specs : sequence of FilterSpec
         The generators; labels are assigned here if not yet.
+    done : callable, optional
+        Told ``(runs done, runs in all)`` after each generator's run over a setpoint (for a progress
+        display).
 
     Returns
     -------
@@ -152,15 +157,19 @@ def run_filters(held: HeldSignals, specs: Sequence[FilterSpec]) -> PipelineResul
             resolved.append(s.filter.describe(grid.h0, s.params))
         except McsReplayError as e:
             raise e.at(where=f"filter {s.text or s.name!r}") from None
+    plain_fits(len(grid) * len(specs) * len(held.pairs))  # past the plain budget: every kernel compiled
     results = []
     for name, pair in held.pairs.items():
         x, measured = held.setpoints[name], held.measured.get(name)
         initial = InitialState(float(x[0]), "setpoint")
         if measured is not None and math.isfinite(measured[0]):
             initial = InitialState(float(measured[0]), "measured")
-        runs = tuple(FilterRun(s, eff, _run_filter(s, x, grid, initial.value, pair.name))
-                     for s, eff in zip(specs, resolved, strict=True))
-        results.append(SignalResult(pair, x, measured, initial, runs))
+        runs = []
+        for s, eff in zip(specs, resolved, strict=True):
+            runs.append(FilterRun(s, eff, _run_filter(s, x, grid, initial.value, pair.name)))
+            if done is not None:
+                done(len(results) * len(specs) + len(runs), len(held.pairs) * len(specs))
+        results.append(SignalResult(pair, x, measured, initial, tuple(runs)))
     return PipelineResult(grid, held.rate, tuple(results))
 
 
