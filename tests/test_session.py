@@ -221,7 +221,10 @@ kd = 18
     assert by_filter["mcs"]["kp"] == 40.0 and by_filter["mcs"]["kd"] == 18.0
     assert by_filter["fd"]["kp"] == 40.0 and by_filter["fd"]["kd"] != 18.0
     # --gains on the command line replaces [gains] as a whole
-    proc = run_cli("sweep", str(HELI), "--config", "sw.toml", "--gains", "kp=42", cwd=tmp_path, check=True)
+    # (the first 2 s of this log hold the setpoint constant: left out of the aggregates, so the gains show
+    # in the ranking, not in a best pick)
+    proc = run_cli("sweep", str(HELI), "--config", "sw.toml", "--gains", "kp=42", "--metric", "istae",
+                   cwd=tmp_path, check=True)
     assert "kp=42 + paper's" in proc.stdout and "kd=18" not in proc.stdout
 
 
