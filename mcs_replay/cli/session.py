@@ -140,7 +140,11 @@ KEYS: dict[str, Key] = {k.name: k for k in (
         "Pareto front (sweep), recorded against fitted (fit)"),
     Key("table", Kind.PATH, "a metrics table to write"),
     Key("summary", Kind.PATH, "sweep: a summary table to write"),
-    Key("pareto", Kind.STR, "sweep: the Pareto front's two metrics, X,Y (a lag, a roughness)"),
+    Key("pareto", Kind.STR, "sweep: the Pareto front's two metrics, X,Y (a lag, a noise gain)"),
+    Key("baseline", Kind.STR, "sweep: the setting every log's values are divided by (none: no baseline)"),
+    Key("show-logs", Kind.INT, "sweep: on how many logs the recording overlays responses"),
+    Key("show-settings", Kind.INT, "sweep: how many of the best settings the recording overlays"),
+    Key("restarts", Kind.INT, "tune: searches from seeds seed..seed+K-1, to check they agree"),
     Key("json", Kind.PATH, "tune: the history as JSON; fit --plant quadrotor-rate: the validation report"),
     Key("quiet", Kind.BOOL, "no progress on stderr"),
 )}

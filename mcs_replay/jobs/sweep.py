@@ -26,8 +26,9 @@ grow with the fleet.
 to it as it arrives (:mod:`mcs_replay.jobs.results_store`: a Parquet dataset keyed
 by the log's content hash and the setting); what is already there is not
 computed again. The result has one row
-per log × setting × axis, the mean, median and worst over the logs per setting
-and axis, and the best setting per metric.
+per log × setting × axis, the mean, median, p90 and worst over the logs per
+setting and axis, the best setting per metric, the ranking by one metric and the
+Pareto front of two.
 
 **Steps.** The steps of each setpoint are found once per log
 (:func:`mcs_replay.metrics.detect_steps` with the job's ``step_detection``, from
@@ -35,14 +36,23 @@ the setpoint alone) and every setting's run is measured on them, as ``replay``
 measures its runs: a sweep and a replay of one log give the same numbers.
 
 **Aggregates and NaN.** Every metric here is better lower (except
-``n_steps``, which is not ranked). A NaN value that is the run's -- a step that
-did not settle, a run that diverged -- counts as the worst possible value,
-+inf, in the mean, median and worst of a setting. A NaN that is not
-applicable on a log (the row's ``not_applicable``: the step metrics of a
-setpoint without steps, the effort of a plant without a command) is left out
-of the aggregate instead; when a metric is left out or NaN on every log, the
-mean, median and worst are NaN, with the reason in the aggregate's
-``undefined``. A setting with an infinite or NaN mean is never the best.
+``n_steps``, which is not ranked). Per setting and axis the mean, median, 90th
+percentile and worst over the logs are NaN-safe: a log where a metric is NaN --
+the run's (a step that did not settle) or not applicable there (the row's
+``not_applicable``: the step metrics of a setpoint without steps, the effort of a
+plant without a command) -- is left out of them and never turns them infinite;
+the run's NaNs are counted (``<metric>_n_undefined``), and the ranking puts a
+setting undefined on fewer logs first, then the lower mean, then the lower worst.
+When a metric is left out on every log, the summaries are NaN, with the reason in
+the aggregate's ``undefined``. A log whose setpoint is constant or quiet
+(:func:`mcs_replay.metrics.quiet_setpoint`: every generator scores 0 on it) is
+reported and left out of every aggregate. Integral closed-loop metrics grow with
+the log's length; their per-second forms (:data:`PER_SECOND_METRICS`) weigh a
+short and a long log alike, and rank by default. Each log's value is also
+divided by the baseline setting's on the same log (``--baseline``, default the
+paper's conventional filter): ``<metric>_vs_baseline`` is the median of those
+ratios. A log given twice (the same content, :func:`content_hash`) is warned of: it
+weighs twice in every aggregate.
 """
 
 from __future__ import annotations
@@ -79,14 +89,17 @@ from .sweep_grid import (
 )
 
 __all__ = [
+    "DEFAULT_BASELINE",
     "DEFAULT_METRIC",
     "DEFAULT_PARETO",
     "OPEN_LOOP_METRICS",
     "PAPER_DEFAULT_OPEN_LOOP",
+    "PER_SECOND_METRICS",
     "SweepJob",
     "SweepProgress",
     "SweepReport",
     "aggregate_rows",
+    "content_hash",
     "metric_table",
     "parse_pareto",
     "rms_d2q",
@@ -95,8 +108,14 @@ __all__ = [
 ]
 
 OPEN_LOOP_METRICS: tuple[Metric, ...] = (
-    Metric("lag_s", "s", "the delay that best aligns q with the setpoint (metrics.best_lag)", True),
+    Metric("lag_s", "s", "the delay that best aligns q with the setpoint (|metrics.best_lag|, a lead "
+           "searched too and counted as a lag)", True),
     Metric("rms_error", "x", "tracking error: RMS over the ticks of q - x", True),
+    Metric("lag_qd_s", "s", "the delay (|metrics.best_lag|, a lead too) that best aligns q̇ with the "
+           "reference derivative (the derivative of the zero-phase smoothed setpoint, "
+           "metrics.reference_derivative; used only for scoring)", True),
+    Metric("rms_error_qd", "x/s", "q̇'s error: RMS over the ticks of q̇ minus the reference derivative",
+           True),
     Metric("rms_qd", "x/s", "RMS of q̇", True),
     Metric("peak_qd", "x/s", "largest |q̇|", True),
     Metric("rms_qdd", "x/s²", "RMS of q̈", True),
@@ -106,16 +125,21 @@ OPEN_LOOP_METRICS: tuple[Metric, ...] = (
            "(q[k] - 2 q[k-1] + q[k-2]) / h0² (from q alone: what the generator's own q̈ says does not "
            "enter)", True),
     Metric("noise_gain_q", "-", "std of q per std of white noise added to the setpoint (independent per "
-           "tick); closed form for linear generators, NaN for the others", True),
+           "tick); closed form for linear generators, measured for the others "
+           "(metrics.measured_noise_gains)", True),
     Metric("noise_gain_qd", "1/s", "std of q̇ (x/s) per std (x) of white noise on the setpoint", True),
     Metric("noise_gain_qdd", "1/s²", "std of q̈ (x/s²) per std (x) of white noise on the setpoint", True),
 )
 """The open-loop metrics of a setting against the sampled setpoint x, in table order.
 
-``x`` stands for the setpoint's unit. The noise gains are the H2 norms of the
-generator's impulse responses (:func:`mcs_replay.filters.batch.noise_gains`):
-output standard deviation per unit input standard deviation, one independent
-noise sample per tick; they depend on the setting and the tick rate only.
+``x`` stands for the setpoint's unit. Every generator is judged on the same
+quantities (:data:`mcs_replay.metrics.CHOICES` states each choice): the lag and
+error of q against the setpoint and of q̇ against the reference derivative, and
+the noise gains. The noise gains of a linear generator are the H2 norms of its
+impulse responses (:func:`mcs_replay.filters.batch.noise_gains`): output standard
+deviation per unit input standard deviation, one independent noise sample per
+tick; they depend on the setting and the tick rate only. Those of ``levant`` and
+``ruckig`` are measured (:func:`mcs_replay.metrics.measured_noise_gains`).
 
 The q̇ and q̈ metrics measure the generator's own derivative outputs; for some
 settings one of them is constant by construction (MCS's q̈ at h0/h = 0.5) and the
@@ -123,19 +147,43 @@ ranking and the front leave it out (:mod:`mcs_replay.pareto`). ``rms_d2q`` measu
 the same roughness from q alone, so it means the same for every generator.
 """
 
-DEFAULT_METRIC = {"open": "rms_error", "closed": "istae"}
-"""The metric that ranks the settings when ``--metric`` is not given (and picks the overlays)."""
+DEFAULT_METRIC = {"open": "rms_error_qd", "closed": "istae_per_s"}
+"""The metric that ranks the settings when ``--metric`` is not given (and picks the overlays).
 
-DEFAULT_PARETO = {"open": ("lag_s", "rms_d2q"), "closed": ("iae", "effort_tv")}
-"""The two metrics of the Pareto front when ``--pareto`` is not given: lag against roughness.
+Each is meaningful for every generator and zero for none by construction: open loop
+``rms_error_qd``, the RMS error of q̇ against the reference derivative (a lag and a
+noise cost in one: ``fd`` passes q = x and wins ``rms_error`` by construction, but
+its q̇ is scored like every other's); closed loop ``istae_per_s``, ISTAE over the
+log's ∫√t dt, so that a long log does not outweigh a short one."""
 
-Open loop: ``lag_s``, the delay that best aligns q with the setpoint (seconds behind
-it), against ``rms_d2q``, the RMS second difference of q (how rough the reference
-is, measured on q itself, so no generator's formula for q̈ can fake it). Closed
-loop: ``iae`` (∫|e| dt: what the response's lag behind the setpoint costs; defined for
-every setpoint, where ``rise_time_s`` needs steps, which a real flight's setpoint
-often has none of) against ``effort_tv`` (the total variation of the controller's
-command: how rough what the actuators are asked is)."""
+DEFAULT_PARETO = {"open": ("lag_qd_s", "noise_gain_qd"), "closed": ("iae_per_s", "effort_tv_per_s")}
+"""The two metrics of the Pareto front when ``--pareto`` is not given: lag against noise gain.
+
+Open loop: ``lag_qd_s``, the delay of q̇ behind the reference derivative (the
+derivative of the zero-phase smoothed setpoint, :func:`mcs_replay.metrics.reference_derivative`;
+every generator's q̇ lags it, ``fd``'s too, where q's own lag is 0 by construction),
+against ``noise_gain_qd``, how much white noise on the setpoint reaches q̇ (1/s).
+Closed loop: ``iae_per_s`` (∫|e| dt per second of log: what the response's lag
+behind the setpoint costs; defined for every setpoint, where ``rise_time_s`` needs
+steps, which a real flight's setpoint often has none of) against ``effort_tv_per_s``
+(the total variation of the controller's command per second: how rough what the
+actuators are asked is). Per second, so the means over logs of different lengths
+weigh each log alike."""
+
+PER_SECOND_METRICS: tuple[Metric, ...] = (
+    Metric("istae_per_s", "x", "ISTAE per ∫√t dt over the log (= istae / (2/3 T^1.5), T the log's length): "
+           "the √t-weighted mean |e|, so a long log does not outweigh a short one", True),
+    Metric("iae_per_s", "x", "IAE per second of log (= iae / T): the mean |e|", True),
+    Metric("effort_tv_per_s", "u/s", "the command's total variation per second of log (= effort_tv / T)",
+           True),
+    Metric("saturation_per_s", "-", "the fraction of the log with the command saturated (= saturation_s / T)",
+           True),
+)
+"""The closed-loop integral metrics normalised by the log's duration (sweep only; ``replay`` prints the
+integrals). A NaN or not-applicable integral makes its per-second form so too."""
+
+_PER_SECOND = {"istae_per_s": "istae", "iae_per_s": "iae", "effort_tv_per_s": "effort_tv",
+               "saturation_per_s": "saturation_s"}
 
 PAPER_DEFAULT_OPEN_LOOP = "mcs:ratio=0.06"
 """The paper's MCS setting (its quadrotor's inner loop), overlaid in open-loop recordings."""
@@ -228,6 +276,9 @@ class SweepJob(Sampling):
     taken, not computed, and every new one is added as it arrives; the folder is kept. None: the pieces
     stream into ``TABLE.results`` beside the table (or the first output), removed once the outputs are
     written -- an interrupted run leaves it, to resume from."""
+    baseline: str | None = None
+    """``--baseline SPEC``: the setting every log's values are also divided by (one grid spec of one
+    setting); None: :data:`DEFAULT_BASELINE`; ``"none"``: no baseline."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -285,6 +336,13 @@ class SweepReport:
     """The files written."""
     skipped: list[tuple[str, str]] = field(default_factory=list)
     """With ``keep_going``: each log skipped and why (its error), in the logs' order."""
+    baseline: str | None = None
+    """The baseline setting's label (``<metric>_vs_baseline`` divides by it); None: no baseline."""
+    quiet: list[dict[str, Any]] = field(default_factory=list)
+    """The logs and axes left out of the aggregates because their setpoint is constant or quiet:
+    ``log``, ``axis``, ``why`` (:func:`mcs_replay.metrics.quiet_setpoint`)."""
+    duplicates: list[tuple[str, str]] = field(default_factory=list)
+    """The logs given twice: (a later path, the first path with the same content); each is warned of."""
 
 
 # --------------------------------------------------------------------------------------------------
@@ -333,12 +391,14 @@ def _sample(job: SweepJob, log: Path | str, plant: Any, data: Any = None, *, par
     return sampled, frame, reason
 
 
-def _open_loop_metrics(settings: Sequence[Setting], x: np.ndarray, q0: float,
-                       h0: float) -> list[dict[str, float]]:
-    """The open-loop metrics of every setting over one setpoint: linear forms batched, the rest one by one."""
+def _open_loop_metrics(settings: Sequence[Setting], x: np.ndarray, q0: float, h0: float,
+                       xd_ref: np.ndarray) -> list[dict[str, float]]:
+    """The open-loop metrics of every setting over one setpoint: linear forms batched, the rest one by one.
+
+    ``xd_ref`` (shape (n,), x/s) is the reference derivative q̇ is scored against."""
     from ..filters import get_filter
     from ..filters.batch import LANES, MAX_BATCH_ORDER, batch_stats, noise_gains, output_stats, ramp_lag
-    from ..metrics import best_lag
+    from ..metrics import best_lag, measured_noise_gains, rms
 
     n = x.shape[0]
     out: list[dict[str, float] | None] = [None] * len(settings)
@@ -352,20 +412,24 @@ def _open_loop_metrics(settings: Sequence[Setting], x: np.ndarray, q0: float,
         lag = ramp_lag(forms[i]) * h0 if i in forms else 0.0
         return max(1.0, 4.0 * lag) if math.isfinite(lag) else 1.0
 
-    def gains(i: int) -> np.ndarray:
-        return noise_gains(forms[i]) if i in forms else np.full(3, np.nan)
+    def lag(ref: np.ndarray, y: np.ndarray, i: int) -> float:
+        # the magnitude of the best delay, a lead searched too (metrics.CHOICES)
+        return abs(best_lag(ref, y, h0, lag_window(i), lead=True))
+
+    def rate_metrics(i: int, qd: np.ndarray) -> dict[str, float]:
+        return {"lag_qd_s": lag(xd_ref, qd, i), "rms_error_qd": rms(qd - xd_ref)}
 
     batched = [i for i in forms if forms[i].order <= MAX_BATCH_ORDER]
-    chunk = max(LANES, (_CHUNK_BYTES // (8 * n)) // LANES * LANES)
+    chunk = max(LANES, (_CHUNK_BYTES // (3 * 8 * n)) // LANES * LANES)
     for group in ([i for i in batched if forms[i].order <= 2], [i for i in batched if forms[i].order > 2]):
         for c0 in range(0, len(group), chunk):
             idx = group[c0:c0 + chunk]
-            st = batch_stats(x, h0, [forms[i] for i in idx], keep_q=True)
-            assert st.q is not None
+            st = batch_stats(x, h0, [forms[i] for i in idx], keep_qd=True)
+            assert st.q is not None and st.qd is not None
             for j, i in enumerate(idx):
-                g = gains(i)
-                out[i] = {"lag_s": best_lag(x, st.q[j], h0, lag_window(i)),
-                          "rms_error": float(st.rms_error[j]),
+                g = noise_gains(forms[i])
+                out[i] = {"lag_s": lag(x, st.q[j], i),
+                          "rms_error": float(st.rms_error[j]), **rate_metrics(i, st.qd[j]),
                           "rms_qd": float(st.rms_qd[j]), "peak_qd": float(st.peak_qd[j]),
                           "rms_qdd": float(st.rms_qdd[j]), "peak_qdd": float(st.peak_qdd[j]),
                           "rms_jerk": float(st.rms_jerk[j]), "rms_d2q": rms_d2q(st.q[j], h0),
@@ -374,9 +438,14 @@ def _open_loop_metrics(settings: Sequence[Setting], x: np.ndarray, q0: float,
     for i, s in enumerate(settings):
         if out[i] is not None:
             continue
-        res = get_filter(s.filter.name)(x, h0, q0=q0, **s.filter.params)
-        g = gains(i)
-        out[i] = {"lag_s": best_lag(x, res.q, h0, lag_window(i)), **output_stats(x, h0, res),
+        gen = get_filter(s.filter.name)
+        res = gen(x, h0, q0=q0, **s.filter.params)
+        params = s.filter.params
+        g = (noise_gains(forms[i]) if i in forms
+             else measured_noise_gains(lambda v, gen=gen, p=params: tuple(gen(v, h0, q0=q0, **p)), x))
+        stats = output_stats(x, h0, res)
+        out[i] = {"lag_s": lag(x, res.q, i), "rms_error": stats.pop("rms_error"),
+                  **rate_metrics(i, np.asarray(res.qd, dtype=np.float64)), **stats,
                   "rms_d2q": rms_d2q(res.q, h0), "noise_gain_q": float(g[0]), "noise_gain_qd": float(g[1]),
                   "noise_gain_qdd": float(g[2])}
     return [o for o in out if o is not None]
@@ -525,17 +594,26 @@ def _initial(sampled: SampledLog, axis: str) -> float:
     return float(m[0]) if m is not None and math.isfinite(m[0]) else float(x[0])
 
 
+def _sample_interval(sampled: SampledLog, axis: str) -> float:
+    """The setpoint's median sample interval, s (0 if it has fewer than two samples)."""
+    t = np.asarray(sampled.pairs[axis].setpoint.t_ns, dtype=np.int64)
+    return float(np.median(np.diff(t))) / 1e9 if t.size > 1 else 0.0
+
+
 def _open_loop_rows(task: _Task, sampled: SampledLog) -> list[dict[str, Any]]:
     from ..filters import get_filter
+    from ..metrics import quiet_setpoint, reference_derivative
     from ..pareto import not_meaningful
     from ..ticks import window_columns
 
     h0 = sampled.grid.h0
     window = window_columns(sampled.grid)
     rows = []
-    per_axis = {a: _open_loop_metrics(task.settings, x, _initial(sampled, a), h0)
+    per_axis = {a: _open_loop_metrics(task.settings, x, _initial(sampled, a), h0,
+                                      reference_derivative(x, h0, _sample_interval(sampled, a)))
                 for a, x in sampled.setpoints.items()}
     names = [m.name for m in OPEN_LOOP_METRICS]
+    quiet = {a: quiet_setpoint(x) for a, x in sampled.setpoints.items()}
     for i, s in enumerate(task.settings):
         excluded = json.dumps(not_meaningful(get_filter(s.filter.name), s.filter.params, h0, names),
                               sort_keys=True, ensure_ascii=False)
@@ -543,7 +621,7 @@ def _open_loop_rows(task: _Task, sampled: SampledLog) -> list[dict[str, Any]]:
             rows.append({"log": str(task.log), "setting": s.label, "filter": s.filter.name, "axis": axis,
                          **_param_columns(s, None), "rate_hz": sampled.rate.rate_hz,
                          "n_ticks": len(sampled.grid), **window,
-                         **metrics[i], "not_meaningful": excluded})
+                         **metrics[i], "quiet": quiet[axis], "not_meaningful": excluded})
     return rows
 
 
@@ -552,7 +630,7 @@ def _open_loop_rows(task: _Task, sampled: SampledLog) -> list[dict[str, Any]]:
 def _closed_loop_rows(task: _Task, plant: Any, sampled: SampledLog,
                       frame: Frame | None) -> list[dict[str, Any]]:
     from ..frames import model_fields
-    from ..metrics import closed_loop_metrics, detect_steps
+    from ..metrics import closed_loop_metrics, detect_steps, quiet_setpoint
     from ..ticks import window_columns
 
     job = task.job
@@ -567,6 +645,10 @@ def _closed_loop_rows(task: _Task, plant: Any, sampled: SampledLog,
         raise e.at(source=str(task.log)) from None
     t_s = (grid.t_ns - grid.t_ns[0]) / 1e9
     names = [m.name for m in METRICS]
+    duration = float(t_s[-1]) if t_s.size > 1 else math.nan
+    scale = {"istae_per_s": 1.5 / duration ** 1.5 if duration > 0 else math.nan}
+    scale.update({k: 1.0 / duration if duration > 0 else math.nan for k in _PER_SECOND if k not in scale})
+    quiet = {a: quiet_setpoint(x) for a, x in sampled.setpoints.items()}
     model = model_fields(batch, job.setpoint_mode or plant.modes[0], frame)
     rows = []
     # scored as replay.score_batch scores a run (the same closed_loop_metrics on the same steps, found
@@ -589,8 +671,14 @@ def _closed_loop_rows(task: _Task, plant: Any, sampled: SampledLog,
                          **window, "mode": batch.mode.value, **model, "gains": gains,
                          "gains_given": ",".join(run.gains),
                          **{k: m[k] for k in names},
-                         "undefined": json.dumps(m.undefined, sort_keys=True),
-                         "not_applicable": ",".join(sorted(m.not_applicable))})
+                         **{k: m[base] * scale[k] for k, base in _PER_SECOND.items()},
+                         "duration_s": duration, "quiet": quiet[axis],
+                         "undefined": json.dumps({**m.undefined, **{
+                             k: m.undefined[b] for k, b in _PER_SECOND.items() if b in m.undefined}},
+                             sort_keys=True),
+                         "not_applicable": ",".join(sorted({*m.not_applicable,
+                                                            *(k for k, b in _PER_SECOND.items()
+                                                              if b in m.not_applicable)}))})
     return rows
 
 
@@ -598,23 +686,46 @@ def _closed_loop_rows(task: _Task, plant: Any, sampled: SampledLog,
 # Aggregates and ranking
 # --------------------------------------------------------------------------------------------------
 
-def _summaries(values: np.ndarray,
-               skip: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per row, the mean, median and worst of one metric over the logs (the columns), NaN counting as +inf.
+_STATS = ("mean", "median", "p90", "worst")
+"""The summaries over the logs of every metric, per setting and axis (``<metric>_<stat>``)."""
 
-    Entries where ``skip`` is set (a NaN not applicable on that log) are left out. A row NaN or
-    left out on every log gives NaN (module docstring).
+
+def _summaries(values: np.ndarray, skip: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """Per row, the mean, median, 90th percentile and worst of one metric over the logs (the columns).
+
+    NaN-safe: a NaN -- a run's (a step that did not settle) or left out (``skip``: a NaN
+    not applicable on that log, or a log that does not count) -- is left out and never
+    makes a summary infinite; the run's NaNs are counted in ``n_undefined``. A row with no
+    value left gives NaN (module docstring). ``values`` and ``skip``: shape (rows, logs).
     """
     v = np.asarray(values, dtype=np.float64)
-    left_out = np.zeros(v.shape, dtype=bool) if skip is None else np.asarray(skip, dtype=bool) & np.isnan(v)
-    none = np.all(np.isnan(v), axis=1) | np.all(left_out, axis=1)
-    v = np.where(left_out, np.nan, np.where(np.isnan(v), np.inf, v))
+    left_out = np.zeros(v.shape, dtype=bool) if skip is None else np.asarray(skip, dtype=bool)
+    undefined = np.isnan(v) & ~left_out
+    v = np.where(left_out, np.nan, v)
+    none = np.all(np.isnan(v), axis=1)
     v[none] = 0.0  # filled below with NaN; keeps the nan-reductions quiet
-    with np.errstate(invalid="ignore"):  # inf - inf in a median of infinities
-        mean, median, worst = np.nanmean(v, axis=1), np.nanmedian(v, axis=1), np.nanmax(v, axis=1)
-    for a in (mean, median, worst):
-        a[none] = np.nan
-    return mean, median, worst
+    with np.errstate(invalid="ignore"):  # inf - inf in a median of infinities (a diverged run's inf)
+        ranked = np.sort(v, axis=1)  # NaN last
+        out = {"mean": np.nanmean(v, axis=1), "median": _quantile(ranked, 0.5),
+               "p90": _quantile(ranked, 0.9), "worst": np.nanmax(v, axis=1)}
+    for x in out.values():
+        x[none] = np.nan
+    out["n_undefined"] = undefined.sum(axis=1)
+    return out
+
+
+def _quantile(ranked: np.ndarray, q: float) -> np.ndarray:
+    """Per row of ``ranked`` (each sorted, NaN last), the ``q`` quantile of its non-NaN values, linearly
+    interpolated between order statistics as ``numpy.nanquantile`` does (vectorised: that one loops rows)."""
+    n = np.sum(~np.isnan(ranked), axis=1)
+    pos = q * np.maximum(n - 1, 0)
+    lo = np.floor(pos).astype(np.int64)
+    hi = np.minimum(lo + 1, np.maximum(n - 1, 0))
+    rows = np.arange(ranked.shape[0])
+    a, b = ranked[rows, lo], ranked[rows, hi]
+    frac = pos - lo
+    with np.errstate(invalid="ignore"):
+        return np.where((frac > 0) & (a != b), a + (b - a) * frac, a)
 
 
 def _not_applicable(row: dict[str, Any]) -> set[str]:
@@ -627,60 +738,96 @@ def _reasons(row: dict[str, Any]) -> dict[str, str]:
     return json.loads(text) if isinstance(text, str) else dict(text)
 
 
-def aggregate_rows(rows: Sequence[dict[str, Any]], metrics: Sequence[Metric]) -> list[dict[str, Any]]:
-    """Per setting and axis, the mean, median and worst of every metric over the logs.
+def _quiet(row: dict[str, Any]) -> str:
+    q = row.get("quiet") or ""
+    return q if isinstance(q, str) else ""
+
+
+def aggregate_rows(rows: Sequence[dict[str, Any]], metrics: Sequence[Metric],
+                   baseline: str | None = None) -> list[dict[str, Any]]:
+    """Per setting and axis, the mean, median, p90 and worst of every metric over the logs.
 
     Parameters
     ----------
     rows : sequence of dict
-        Per-log rows with ``setting``, ``axis`` and the metrics' keys (:attr:`SweepReport.rows`).
+        Per-log rows with ``log``, ``setting``, ``axis`` and the metrics' keys (:attr:`SweepReport.rows`);
+        a row whose ``quiet`` is set (its setpoint is constant or quiet) is left out.
     metrics : sequence of Metric
         The metrics to aggregate.
+    baseline : str, optional
+        The label of the baseline setting: each log's value of every setting is also
+        divided by the baseline's on the same log and axis (``<name>_vs_baseline``).
 
     Returns
     -------
     list of dict
         One per setting × axis in the order the rows first name them: the row's
         identifying columns (everything but ``log``, the metrics and the per-log
-        ``n_ticks`` and ``rate_hz``), ``n_logs``, and ``<name>_mean``, ``<name>_median``,
-        ``<name>_worst`` (worst = largest, a NaN counting as +inf; NaN when the
-        metric is NaN on every log).
+        ``n_ticks`` and ``rate_hz``), ``n_logs`` (the logs counted), ``n_quiet`` (the logs
+        left out: quiet setpoint), and per metric ``<name>_mean``, ``_median``, ``_p90``,
+        ``_worst`` (worst = largest) over the logs where it is defined, ``_n_undefined``
+        (the logs where it is the run's NaN: counted, left out of the summaries), and with a
+        baseline ``_vs_baseline`` (the median over the logs of value / baseline's value; NaN
+        where the baseline's is not positive and finite).
     """
     names = {m.name for m in metrics}
     groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
     for r in rows:
         groups.setdefault((r["setting"], r["axis"]), []).append(r)
+    base: dict[tuple[str, str], dict[str, Any]] = {}
+    if baseline is not None:
+        base = {(r["log"], r["axis"]): r for r in rows if r["setting"] == baseline}
     out = []
-    for mine in groups.values():
+    members = list(groups.values())
+    for mine in members:
         first = mine[0]
         agg = {k: v for k, v in first.items() if k not in names
                and k not in ("log", "n_ticks", "rate_hz", "undefined", "not_applicable", "not_meaningful",
-                             "pareto")
+                             "pareto", "quiet", "duration_s")
                and k not in _WINDOW_COLUMNS}
-        agg["n_logs"] = len(mine)
+        n_quiet = sum(1 for r in mine if _quiet(r))
+        agg["n_logs"] = len(mine) - n_quiet
+        agg["n_quiet"] = n_quiet
         out.append(agg)
     # the groups of one size at once: a (groups, logs) array per metric, reduced along the logs
     by_size: dict[int, list[int]] = {}
-    for g, mine in enumerate(groups.values()):
+    for g, mine in enumerate(members):
         by_size.setdefault(len(mine), []).append(g)
-    members = list(groups.values())
     for idx in by_size.values():
         na = [[_not_applicable(r) for r in members[g]] for g in idx]
+        quiet = np.array([[bool(_quiet(r)) for r in members[g]] for g in idx], dtype=bool)
         for m in metrics:
             v = np.array([[r[m.name] for r in members[g]] for g in idx], dtype=np.float64)
-            skip = np.array([[m.name in s for s in row] for row in na], dtype=bool)
-            mean, median, worst = _summaries(v, skip)
+            skip = np.array([[m.name in s for s in row] for row in na], dtype=bool) | quiet
+            summary = _summaries(v, skip)
+            ratio = None
+            if baseline is not None:
+                b = np.array([[base.get((r["log"], r["axis"]), {}).get(m.name, math.nan) for r in members[g]]
+                              for g in idx], dtype=np.float64)
+                with np.errstate(invalid="ignore", divide="ignore"):
+                    rel = np.where(np.isfinite(b) & (b > 0), v / np.where(b > 0, b, 1.0), np.nan)
+                rel = np.where(skip, np.nan, rel)
+                empty = np.all(np.isnan(rel), axis=1)
+                rel[empty] = 0.0
+                ratio = np.nanmedian(rel, axis=1)
+                ratio[empty] = np.nan
             for j, g in enumerate(idx):
-                out[g][f"{m.name}_mean"] = float(mean[j])
-                out[g][f"{m.name}_median"] = float(median[j])
-                out[g][f"{m.name}_worst"] = float(worst[j])
+                for k in _STATS:
+                    out[g][f"{m.name}_{k}"] = float(summary[k][j])
+                out[g][f"{m.name}_n_undefined"] = int(summary["n_undefined"][j])
+                if ratio is not None:
+                    out[g][f"{m.name}_vs_baseline"] = float(ratio[j])
     for agg, mine in zip(out, members, strict=True):
         why: dict[str, str] = {}
+        counted = [r for r in mine if not _quiet(r)]
         for m in metrics:
             if math.isnan(agg[f"{m.name}_mean"]):
-                reason = next((_reasons(r).get(m.name) for r in mine if _reasons(r).get(m.name)), None)
+                if not counted:
+                    why[m.name] = f"the setpoint is quiet on every log: {_quiet(mine[0])}"
+                    continue
+                reason = next((_reasons(r).get(m.name) for r in counted if _reasons(r).get(m.name)), None)
                 if reason:
-                    why[m.name] = reason if len(mine) == 1 else f"on every log; e.g. {reason}"
+                    why[m.name] = reason if len(counted) == 1 else f"on every log; e.g. {reason}"
         agg["undefined"] = json.dumps(why, sort_keys=True)
         excluded: dict[str, str] = {}
         for r in mine:
@@ -703,11 +850,12 @@ def _parse_excluded(text: str) -> dict[str, str]:
     return json.loads(text)
 
 
-def _rank_key(a: dict[str, Any], name: str) -> tuple[float, float]:
+def _rank_key(a: dict[str, Any], name: str) -> tuple[float, float, float]:
+    """Fewest logs where the metric is undefined (the run's NaN) first, then the mean, then the worst."""
     def key(v: float) -> float:
         return math.inf if v != v else v
 
-    return (key(a[f"{name}_mean"]), key(a[f"{name}_worst"]))
+    return (float(a.get(f"{name}_n_undefined", 0)), key(a[f"{name}_mean"]), key(a[f"{name}_worst"]))
 
 
 def _gains_cell(a: dict[str, Any]) -> str:
@@ -721,7 +869,9 @@ def _rank(aggregates: Sequence[dict[str, Any]], name: str) -> list[dict[str, Any
                       key=lambda a: _rank_key(a, name))
         for i, a in enumerate(mine):
             out.append({"rank": i + 1, "axis": axis, "setting": a["setting"], "mean": a[f"{name}_mean"],
-                        "median": a[f"{name}_median"], "worst": a[f"{name}_worst"], "gains": _gains_cell(a),
+                        "median": a[f"{name}_median"], "p90": a[f"{name}_p90"], "worst": a[f"{name}_worst"],
+                        "n_undefined": a.get(f"{name}_n_undefined", 0),
+                        "vs_baseline": a.get(f"{name}_vs_baseline", math.nan), "gains": _gains_cell(a),
                         "on_front": bool(a.get("pareto", False))})
     return out
 
@@ -766,7 +916,10 @@ def _best(aggregates: Sequence[dict[str, Any]], metrics: Sequence[Metric], grids
                         "setting": top["setting"] if ok and top is not None else None,
                         "mean": top[f"{m.name}_mean"] if top is not None else nan,
                         "median": top[f"{m.name}_median"] if top is not None else nan,
+                        "p90": top[f"{m.name}_p90"] if top is not None else nan,
                         "worst": top[f"{m.name}_worst"] if top is not None else nan,
+                        "n_undefined": top.get(f"{m.name}_n_undefined", 0) if top is not None else 0,
+                        "vs_baseline": top.get(f"{m.name}_vs_baseline", nan) if top is not None else nan,
                         "gains": _gains_cell(top) if ok and top is not None else "",
                         "undefined": why, "n_excluded": len(every) - len(mine),
                         "on_front": bool(ok and top is not None and top.get("pareto", False)),
@@ -891,14 +1044,109 @@ def metric_table(closed_loop: bool) -> tuple[Metric, ...]:
     Returns
     -------
     tuple of Metric
-        :data:`mcs_replay.metrics.METRICS` for a closed loop, :data:`OPEN_LOOP_METRICS` otherwise.
+        :data:`mcs_replay.metrics.METRICS` and :data:`PER_SECOND_METRICS` for a closed loop,
+        :data:`OPEN_LOOP_METRICS` otherwise.
     """
-    return METRICS if closed_loop else OPEN_LOOP_METRICS
+    return (*METRICS, *PER_SECOND_METRICS) if closed_loop else OPEN_LOOP_METRICS
 
 
 # --------------------------------------------------------------------------------------------------
 # The job
 # --------------------------------------------------------------------------------------------------
+
+DEFAULT_BASELINE = "fd"
+"""The baseline setting when ``--baseline`` is not given: the paper's conventional filter.
+
+Open loop ``fd`` with its defaults, τ1 = 0.02 s and τ2 = 0.99 s (the paper's Table II,
+the conventional controller's inner loop); closed loop ``fd`` with the plant's paper
+parameters and conventional gains (the paper's ``conventional`` run)."""
+
+
+def _same_setting(a: Setting, b: Setting) -> bool:
+    return (a.filter.name, a.filter.params, a.gains, a.outer.params if a.outer else None) == \
+        (b.filter.name, b.filter.params, b.gains, b.outer.params if b.outer else None)
+
+
+def _with_baseline(job: SweepJob, grids: list[GridSpec], settings: tuple[Setting, ...],
+                   plant: Any) -> tuple[SweepJob, list[GridSpec], tuple[Setting, ...], str | None]:
+    """The job, grids and settings with the baseline setting (appended unless a grid has it), its label."""
+    text = (job.baseline if job.baseline is not None else DEFAULT_BASELINE).strip()
+    if text.lower() in ("", "none"):
+        return job, grids, settings, None
+    try:
+        grid = parse_grid_spec(text) if plant is None else parse_run_grid_spec(text, plant.gain_docs)
+    except SpecError as e:
+        raise e.at(where="--baseline") from None
+    if grid.size != 1:
+        raise SpecError(f"{text!r} is {grid.size} settings; the baseline is one setting", where="--baseline")
+    candidate = grid.settings(len(grids))[0]
+    same = next((s for s in settings if _same_setting(s, candidate)), None)
+    if same is not None:
+        return job, grids, settings, same.label
+    label, n = f"baseline {candidate.label}", 1
+    while label in {s.label for s in settings}:
+        n += 1
+        label = f"baseline {candidate.label}_{n}"
+    candidate = replace(candidate, label=label, filter=replace(candidate.filter, label=label))
+    return replace(job, grids=[*job.grids, text]), [*grids, grid], (*settings, candidate), label
+
+
+def content_hash(path: Path) -> str | None:
+    """A log's content hash (BLAKE2b of its bytes; of a folder, of its files' relative paths and bytes).
+
+    Parameters
+    ----------
+    path : Path
+        A log file or folder.
+
+    Returns
+    -------
+    str or None
+        The hex digest; None if the path is neither a file nor a folder here (a URL: not hashed).
+    """
+    import hashlib
+
+    h = hashlib.blake2b(digest_size=20)
+
+    def feed(p: Path) -> None:
+        with open(p, "rb") as f:
+            while chunk := f.read(1 << 20):
+                h.update(chunk)
+
+    try:
+        if path.is_file():
+            feed(path)
+        elif path.is_dir():
+            for p in sorted(q for q in path.rglob("*") if q.is_file()):
+                h.update(str(p.relative_to(path)).encode() + b"\0")
+                feed(p)
+                h.update(b"\0")
+        else:
+            return None
+    except OSError:
+        return None  # the reader says what is wrong with it
+    return h.hexdigest()
+
+
+def _duplicates(logs: Sequence[Path]) -> list[tuple[str, str]]:
+    """The logs whose content an earlier one has: (the later path, the first with that content).
+
+    Each is warned of: it counts once per time it is given, so it weighs twice in every
+    aggregate (give it once)."""
+    seen: dict[str, Path] = {}
+    found: list[tuple[str, str]] = []
+    for p in logs:
+        digest = content_hash(Path(p))
+        if digest is None:
+            continue
+        if digest in seen:
+            found.append((str(p), str(seen[digest])))
+            warnings.warn(McsReplayWarning(f"{p}: the same content as {seen[digest]} (a log given twice): it "
+                                           "weighs twice in every aggregate; give it once"), stacklevel=3)
+        else:
+            seen[digest] = Path(p)
+    return found
+
 
 def _check_outputs(job: SweepJob) -> None:
     from ..io.atomic import check_not_input
@@ -1113,6 +1361,9 @@ def run_sweep_job(job: SweepJob, progress: Progress | None = None) -> SweepRepor
         grids = [parse_grid_spec(t) for t in job.grids]
         gains = {}
     settings = tuple(expand_grids(grids))
+    n_grid = len(settings)
+    job, grids, settings, baseline = _with_baseline(job, grids, settings, plant)
+    duplicates = _duplicates(job.logs)
     metrics = metric_table(closed)
     ranked_by = job.metric or DEFAULT_METRIC["closed" if closed else "open"]
     ranked = [m.name for m in metrics if m.lower_is_better is not None]
@@ -1167,7 +1418,8 @@ def run_sweep_job(job: SweepJob, progress: Progress | None = None) -> SweepRepor
                           f"results there, {len(settings) * len(job.logs) - have} to compute")
     n_todo = sum(len(t) for t in todo)
     with make_executor(workers if n_todo else 1, job.cluster if n_todo else None) as executor:
-        progress.info(f"{len(settings)} setting{'s' if len(settings) > 1 else ''} × {len(job.logs)} "
+        added = f" + {baseline}" if len(settings) > n_grid else ""
+        progress.info(f"{n_grid} setting{'s' if n_grid > 1 else ''}{added} × {len(job.logs)} "
                       f"log{'s' if len(job.logs) > 1 else ''}"
                       + (f", {plant.name} closed loop" if plant is not None else ", open loop")
                       + (f", {executor.description}" if executor.workers > 1 or (job.cluster and n_todo)
@@ -1206,7 +1458,7 @@ def run_sweep_job(job: SweepJob, progress: Progress | None = None) -> SweepRepor
             listed = ", ".join(f"{r:g}" for r in sorted(rates))
             progress.info(f"the logs have different tick rates ({listed} Hz): their metrics depend on it; "
                           "give --rate to compare at one rate")
-    aggregates = aggregate_rows(rows, metrics)
+    aggregates = aggregate_rows(rows, metrics, baseline)
     if closed:
         defaults = plant.default_gains if plant is not None else "paper's"
         text = {s.label: _gains_text({**gains, **s.gains}, s.filter.name, defaults) for s in settings}
@@ -1226,8 +1478,11 @@ def run_sweep_job(job: SweepJob, progress: Progress | None = None) -> SweepRepor
                 _write_table(path, data, metrics)
                 written.append(path)
                 progress.info(f"wrote {path}")
+        quiet = list({(r["log"], r["axis"]): {"log": r["log"], "axis": r["axis"], "why": r["quiet"]}
+                      for r in rows if _quiet(r)}.values())
         report = SweepReport(settings, metrics, closed, rows, aggregates, best, ranked_by, ranking, excluded,
-                             pareto_metrics, front, front_notes, logs, written, skipped)
+                             pareto_metrics, front, front_notes, logs, written, skipped, baseline=baseline,
+                             quiet=quiet, duplicates=duplicates)
         if job.rrd is not None or job.live is not None:
             from ..io.rerun_writer import recording_file
 
@@ -1258,7 +1513,8 @@ def _say_kept(store: Any, folder: Any) -> None:
 
 _ID_COLUMNS = ("log", "setting", "filter", "axis")
 _WINDOW_COLUMNS = ("window_start_s", "window_end_s", "window_start_log_time_ns", "window_end_log_time_ns")
-_META_COLUMNS = (*_WINDOW_COLUMNS, "rate_hz", "n_ticks", "n_logs", "mode", "setpoint_mode", "kinematics",
+_META_COLUMNS = (*_WINDOW_COLUMNS, "rate_hz", "n_ticks", "n_logs", "n_quiet", "duration_s", "quiet", "mode",
+                 "setpoint_mode", "kinematics",
                  "frame", "gains", "gains_given", "undefined", "not_applicable", "not_meaningful", "pareto")
 
 
@@ -1450,7 +1706,8 @@ def _write_rrd(job: SweepJob, report: SweepReport, grids: Sequence[GridSpec], pl
             numeric = [float(v) if isinstance(v, (int, float)) else math.nan for v in ax.values]
             series.append(Series(value_path, ax.key, np.arange(len(ax.values), dtype=np.int64),
                                  np.array(numeric), (110, 110, 110), 3.0, timeline=timeline, points=True))
-            over = f"; metrics: mean over the {n_logs} logs" if n_logs > 1 else ""
+            over = (f"; metrics over the {n_logs} logs: the mean (thick) and the spread, median, p90 and "
+                    "worst (thin)" if n_logs > 1 else "")
             panels = [view(f"{ax.key} at each index of the {ax.key} timeline{over}", [value_path])]
             for mi, m in enumerate(metrics):
                 paths = []
@@ -1462,13 +1719,17 @@ def _write_rrd(job: SweepJob, report: SweepReport, grids: Sequence[GridSpec], pl
                         color = _COLORS[(gi * len(axes) + ai) % len(_COLORS)]
                         idx = np.array([s.index[p] for s in members], dtype=np.int64)
                         # a metric not meaningful for a setting is a gap, as it is out of the ranking
-                        vals = np.array([math.nan if m.name in _excluded(agg[(s.label, axis)])
-                                         else agg[(s.label, axis)][f"{m.name}_mean"] for s in members])
                         name = " ".join(t for t in (glabel, axis if len(axes) > 1 else "") if t) or m.name
                         path = f"{root}/{entity_path(m.name, glabel or 'all', axis)}"
-                        series.append(Series(path, name, idx, vals.astype(np.float64), color, 2.0,
-                                             timeline=timeline))
-                        paths.append(path)
+                        # the mean, and over several logs their spread: median, p90 and worst, thinner
+                        for stat, width in (("mean", 2.0), *((("median", 1.0), ("p90", 1.0), ("worst", 0.5))
+                                                             if n_logs > 1 else ())):
+                            vals = np.array([math.nan if m.name in _excluded(agg[(s.label, axis)])
+                                             else agg[(s.label, axis)][f"{m.name}_{stat}"] for s in members])
+                            p_stat = path if stat == "mean" else f"{path}/{stat}"
+                            series.append(Series(p_stat, name if stat == "mean" else f"{name} {stat}", idx,
+                                                 vals.astype(np.float64), color, width, timeline=timeline))
+                            paths.append(p_stat)
                 unit = f" [{m.unit}]" if m.unit and m.unit != "-" else ""
                 # one legend (the first metric's): the colors mean the same in every panel
                 panels.append(view(f"{m.name}{unit}", paths, legend=mi == 0 and len(paths) > 1))
@@ -1480,11 +1741,12 @@ def _write_rrd(job: SweepJob, report: SweepReport, grids: Sequence[GridSpec], pl
             f"MCS setting, on the log_time timeline: pick log_time in the time panel's timeline menu "
             f"(the metric tabs use the parameter timelines).")
     relative = []  # per log overlaid: on a relative clock (a CSV from 0 s); all of them: a duration timeline
-    for log in job.logs[:job.overlay_logs]:
+    shown_logs = job.logs[:job.overlay_logs]
+    names = _log_names([Path(p) for p in shown_logs])
+    for log, lname in zip(shown_logs, names, strict=True):
         sampled, resp = _responses(job, Path(log), plant, params, gains, chosen)
         t = sampled.grid.t_ns
         relative.append(is_relative_clock(sampled.grid.origin_ns))
-        lname = Path(log).name
         panels = [Panel("note", (_NOTE_PATH,), kind="text")]
         for axis in sampled.setpoints:
             base = entity_path("responses", lname, axis)
@@ -1522,6 +1784,34 @@ def _write_rrd(job: SweepJob, report: SweepReport, grids: Sequence[GridSpec], pl
                         texts={_NOTE_PATH: note, _FRONT_NOTE_PATH: _front_text(report)},
                         timeline=first_timeline or TIMELINE, scatters=scatters,
                         duration=bool(relative) and all(relative), live=job.live)
+
+
+def _log_names(logs: Sequence[Path]) -> list[str]:
+    """A short name per log, unique among them: the file name, with as many parent folders as it takes.
+
+    Two logs named ``flight.ulg`` in folders ``a`` and ``b`` become ``a/flight.ulg`` and ``b/flight.ulg``
+    (their recording entities and tabs are their own); the same path given twice gets ``#2``."""
+    parts = [Path(os.path.abspath(p)).parts for p in logs]
+    depth = [1] * len(logs)
+    while True:
+        names = ["/".join(pp[-d:]) for pp, d in zip(parts, depth, strict=True)]
+        paths: dict[str, set[tuple[str, ...]]] = {}
+        for n, pp in zip(names, parts, strict=True):
+            paths.setdefault(n, set()).add(pp)
+        # a name two different paths share: both grow by a folder (one path given twice does not)
+        grow = [i for i, n in enumerate(names) if len(paths[n]) > 1 and depth[i] < len(parts[i])]
+        if not grow:
+            break
+        for i in grow:
+            depth[i] += 1
+    out: list[str] = []
+    for n in names:
+        k, name = 1, n
+        while name in out:
+            k += 1
+            name = f"{n}#{k}"
+        out.append(name)
+    return out
 
 
 def _grid_names(grids: Sequence[GridSpec]) -> list[str]:
