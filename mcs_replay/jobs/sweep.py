@@ -1091,52 +1091,37 @@ def _with_baseline(job: SweepJob, grids: list[GridSpec], settings: tuple[Setting
     return replace(job, grids=[*job.grids, text]), [*grids, grid], (*settings, candidate), label
 
 
-def content_hash(path: Path) -> str | None:
-    """A log's content hash (BLAKE2b of its bytes; of a folder, of its files' relative paths and bytes).
+def content_hash(path: Path | str) -> str | None:
+    """A log's content key, the one the results dataset is keyed by (:func:`mcs_replay.io.remote.log_key`:
+    SHA-256 of a file's bytes, or of a folder's file names and bytes; a URL by its server's validators).
 
     Parameters
     ----------
-    path : Path
-        A log file or folder.
+    path : Path or str
+        A log file, folder or URL.
 
     Returns
     -------
     str or None
-        The hex digest; None if the path is neither a file nor a folder here (a URL: not hashed).
+        The hex digest; None if the log cannot be read here (its reader then says what is wrong).
     """
-    import hashlib
-
-    h = hashlib.blake2b(digest_size=20)
-
-    def feed(p: Path) -> None:
-        with open(p, "rb") as f:
-            while chunk := f.read(1 << 20):
-                h.update(chunk)
+    from ..io.remote import as_location, log_key
 
     try:
-        if path.is_file():
-            feed(path)
-        elif path.is_dir():
-            for p in sorted(q for q in path.rglob("*") if q.is_file()):
-                h.update(str(p.relative_to(path)).encode() + b"\0")
-                feed(p)
-                h.update(b"\0")
-        else:
-            return None
-    except OSError:
-        return None  # the reader says what is wrong with it
-    return h.hexdigest()
+        return log_key(as_location(path))
+    except (McsReplayError, OSError):
+        return None
 
 
-def _duplicates(logs: Sequence[Path]) -> list[tuple[str, str]]:
-    """The logs whose content an earlier one has: (the later path, the first with that content).
+def _duplicates(logs: Sequence[Path], keys: Sequence[str | None]) -> list[tuple[str, str]]:
+    """The logs whose content an earlier one has (``keys``: :func:`content_hash` of each): (the later path,
+    the first with that content).
 
     Each is warned of: it counts once per time it is given, so it weighs twice in every
     aggregate (give it once)."""
     seen: dict[str, Path] = {}
     found: list[tuple[str, str]] = []
-    for p in logs:
-        digest = content_hash(Path(p))
+    for p, digest in zip(logs, keys, strict=True):
         if digest is None:
             continue
         if digest in seen:
@@ -1289,17 +1274,6 @@ def _fingerprint(job: SweepJob, gains: dict[str, float], params: Any) -> str:
     return hashlib.sha256(text.encode()).hexdigest()
 
 
-def _content_key(log: Path | str) -> str | None:
-    """The log's content key (:func:`mcs_replay.io.remote.log_key`); None if it cannot be read (its piece then
-    fails as any unreadable log does)."""
-    from ..io.remote import log_key
-
-    try:
-        return log_key(log)
-    except McsReplayError:
-        return None
-
-
 def _results_folder(job: SweepJob) -> tuple[Path | None, bool]:
     """The results dataset's folder and whether it is the user's (``resume``: kept) or the run's own."""
     if job.resume is not None:
@@ -1363,7 +1337,8 @@ def run_sweep_job(job: SweepJob, progress: Progress | None = None) -> SweepRepor
     settings = tuple(expand_grids(grids))
     n_grid = len(settings)
     job, grids, settings, baseline = _with_baseline(job, grids, settings, plant)
-    duplicates = _duplicates(job.logs)
+    log_keys = [content_hash(p) for p in job.logs]  # once: for the duplicates and the results dataset
+    duplicates = _duplicates(job.logs, log_keys)
     metrics = metric_table(closed)
     ranked_by = job.metric or DEFAULT_METRIC["closed" if closed else "open"]
     ranked = [m.name for m in metrics if m.lower_is_better is not None]
@@ -1397,16 +1372,13 @@ def run_sweep_job(job: SweepJob, progress: Progress | None = None) -> SweepRepor
     from .executor import make_executor
 
     folder, kept = _results_folder(job)
-    store, stored, todo, log_keys = None, [{} for _ in job.logs], [range(len(settings)) for _ in job.logs], \
-        [None] * len(job.logs)
+    store, stored, todo = None, [{} for _ in job.logs], [range(len(settings)) for _ in job.logs]
     job_key = _fingerprint(job, gains, params)
     if folder is not None:
         from ..io.remote import as_location
         from .results_store import ResultsStore
 
         store = ResultsStore(folder, job_key)
-        progress.stage("hashing the logs")
-        log_keys = [_content_key(as_location(p)) for p in job.logs]
         setting_keys = [store.setting_key(s) for s in settings]
         found = store.load({k for k in log_keys if k is not None}, set(setting_keys)) if kept else {}
         stored = [{k: v.at(str(as_location(p))) for k, sk in enumerate(setting_keys)
