@@ -7,6 +7,14 @@ may be wrapped in a transform -- ``roll(SEL)``, ``pitch(SEL)``, ``yaw(SEL)``
 of a quaternion field, ``unwrap(SEL)`` of a wrapping angle (see
 :mod:`mcs_replay.orientation`). Parsing never evaluates anything: the scale
 is a plain decimal literal and the transform one of four words.
+
+**Alternatives.** ``NAME=A|B|C`` names one signal that each log holds under one
+of several selectors (a ULog's ``vehicle_angular_velocity.xyz[0]``, an older
+ULog's ``vehicle_attitude.rollspeed``, a ROS 2 MCAP's
+``/fmu/out/vehicle_angular_velocity.xyz[0]``): each alternative is a whole
+``SELECTOR[*SCALE]`` (with its own transform and scale), and the reader uses the
+first one the log has (:func:`mcs_replay.io.readers.read_signals`). A ``|``
+inside a quoted ``"..."`` topic or field is not a separator.
 """
 
 from __future__ import annotations
@@ -14,7 +22,7 @@ from __future__ import annotations
 import math
 import re
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -60,31 +68,84 @@ class SignalSpec:
     """``roll``/``pitch``/``yaw`` of the quaternion at ``selector``, or ``unwrap`` of the angle there."""
     named: bool = False
     """The user gave the name (``NAME=SELECTOR``); False: it is :func:`default_name` of the selector."""
+    alternatives: tuple[SignalSpec, ...] = ()
+    """For ``A|B|...``: each alternative as a spec of its own (same name), in the order tried; the fields
+    above are the first's. Empty for a single selector."""
+
+    def choices(self) -> tuple[SignalSpec, ...]:
+        """The selectors to try, in order: :attr:`alternatives`, or this spec alone."""
+        return self.alternatives or (self,)
+
+
+def _split_alternatives(text: str) -> list[str]:
+    """``A|B|C`` split at every ``|`` outside a ``"..."`` quote (``\\"`` escapes a quote inside one)."""
+    parts, cur, quoted, i = [], [], False, 0
+    while i < len(text):
+        c = text[i]
+        if quoted and c == "\\" and i + 1 < len(text):
+            cur.append(text[i:i + 2])
+            i += 2
+            continue
+        if c == '"':
+            quoted = not quoted
+        if c == "|" and not quoted:
+            parts.append("".join(cur))
+            cur = []
+        else:
+            cur.append(c)
+        i += 1
+    parts.append("".join(cur))
+    return parts
 
 
 def parse_signal_spec(text: str) -> SignalSpec:
-    """Parse ``[NAME=]SELECTOR[*SCALE]`` without evaluating anything.
+    """Parse ``[NAME=]SELECTOR[*SCALE]``, or ``[NAME=]A|B|...`` (alternatives), without evaluating anything.
 
     Parameters
     ----------
     text : str
-        The argument, e.g. ``roll=/joy.axes[0]*0.5`` or ``yaw(/vehicle_attitude.q)``.
+        The argument, e.g. ``roll=/joy.axes[0]*0.5``, ``yaw(/vehicle_attitude.q)`` or
+        ``roll=vehicle_angular_velocity.xyz[0]|vehicle_attitude.rollspeed``.
 
     Returns
     -------
     SignalSpec
-        The name (given or derived with :func:`default_name`), the selector, the scale and the transform.
+        The name (given or derived with :func:`default_name` of the first selector), the selector, the
+        scale and the transform; with alternatives, each in :attr:`SignalSpec.alternatives`.
 
     Raises
     ------
     SelectorError
-        If the selector is empty, the scale is not a finite number or a transform is malformed.
+        If a selector is empty, a scale is not a finite number, a transform is malformed or an
+        alternative is given twice.
     """
     rest = text.strip()
     name: str | None = None
     m = _NAME_RE.match(rest)
     if m:
         name, rest = m.group(1), m.group(2).strip()
+    parts = _split_alternatives(rest)
+    if len(parts) == 1:
+        return _parse_one(text, name, rest)
+    alts = []
+    for k, part in enumerate(parts, 1):
+        if not part.strip():
+            raise SelectorError(f"alternative {k} of {len(parts)} is empty (write A|B, each a selector)",
+                                where=f"signal {text!r}")
+        alts.append(_parse_one(text, name, part.strip()))
+    if name is None:
+        alts = [replace(a, name=alts[0].name) for a in alts]
+    seen: set[tuple] = set()
+    for a in alts:
+        key = (a.selector, a.transform, a.scale)
+        if key in seen:
+            raise SelectorError(f"alternative {a.selector!r} is given twice", where=f"signal {text!r}")
+        seen.add(key)
+    return replace(alts[0], alternatives=tuple(alts))
+
+
+def _parse_one(text: str, name: str | None, rest: str) -> SignalSpec:
+    """One ``SELECTOR[*SCALE]`` (after the name); ``text`` is the whole argument, for messages."""
     scale = 1.0
     m = _SCALE_RE.match(rest)
     if m:

@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:  # the CLI imports this module at start-up: keep numpy out of it
-    from ..signals import Signal
+    from ..signals import Signal, SignalSpec
 
 __all__ = ["DEFAULT_READ", "MCAP_MAGIC", "ULOG_MAGIC", "LogFormat", "LogSignals", "ReadOptions", "TimeSource",
            "TimeUnit"]
@@ -79,6 +79,13 @@ class LogSignals:
     """One per requested spec, in request order."""
     notes: list[str] = field(default_factory=list)
     """Things worth telling the user (e.g. rows sorted, duplicates resolved)."""
+    specs: tuple[SignalSpec, ...] = ()
+    """The spec each signal was read by, in request order: for a spec with alternatives (``A|B``) the
+    one the log had (:func:`mcs_replay.io.readers.read_signals` fills it in)."""
+
+    def selectors(self) -> list[str]:
+        """The selectors the signals were read by (the alternatives chosen), in request order."""
+        return [s.selector for s in self.specs]
 
 
 @dataclass(frozen=True)

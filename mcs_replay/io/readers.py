@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib
 from collections.abc import Callable, Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import NamedTuple
 
@@ -198,7 +199,8 @@ def read_signals(path: Path, specs: Sequence[SignalSpec],
         The log.
     specs : sequence of SignalSpec
         The signals to read; selectors are column names (CSV), message paths (MCAP) or
-        ``TOPIC[:INSTANCE].FIELD`` (ULog).
+        ``TOPIC[:INSTANCE].FIELD`` (ULog). A spec with alternatives (``A|B``) is read by the first
+        one the log has; a note of the log says which (``LogSignals.specs`` holds the ones used).
     options : ReadOptions
         How to read it (time column and unit, time source, recover, skip_bad).
 
@@ -207,6 +209,9 @@ def read_signals(path: Path, specs: Sequence[SignalSpec],
     InputError
         If the log cannot be read, ``HEADER`` is asked of a log that is not MCAP, or (without
         ``skip_bad``) a selected value is not a finite number: the message names the signal and the time.
+    SelectorError
+        If a selector names nothing in the log; for alternatives, if none does: the message names the
+        log, the signal and every alternative with why it is not there.
     """
     fmt = detect_format(path)
     if options.time_source is TimeSource.HEADER and fmt not in (LogFormat.MCAP, LogFormat.ROSBAG):
@@ -216,9 +221,69 @@ def read_signals(path: Path, specs: Sequence[SignalSpec],
                          f"{fmt.value.upper()} log is timed {how}", source=str(path))
     import numpy as np
 
+    read = _entry(fmt, "read")
     with np.errstate(over="ignore", invalid="ignore"):  # a scale's overflow is reported below
-        log = _entry(fmt, "read")(Path(path), specs, options)
-    return _checked(log, specs, options.skip_bad)
+        log, chosen = _read_choosing(read, Path(path), specs, options)
+    return _checked(log, chosen, options.skip_bad)
+
+
+def _shown(spec: SignalSpec) -> str:
+    """One alternative as written: ``roll(SEL)*0.5``."""
+    sel = spec.selector if spec.transform is None else f"{spec.transform.value}({spec.selector})"
+    return sel if spec.scale == 1.0 else f"{sel}*{spec.scale:g}"
+
+
+def _why_not(e: SelectorError) -> str:
+    """A reader's reason an alternative is not in the log, short enough for one line of several."""
+    text = e.message
+    for cut in ("; topics:", "; fields:", " (topics:", " (columns:", "; columns:"):
+        if cut in text:
+            text = text[:text.index(cut)]
+    return text if len(text) <= 160 else text[:157] + "..."
+
+
+def _read_choosing(read: Callable, path: Path, specs: Sequence[SignalSpec],
+                   options: ReadOptions) -> tuple[LogSignals, tuple[SignalSpec, ...]]:
+    """Read the specs, each with alternatives (``A|B``) as the first one the log has; the specs used.
+
+    Every first choice at once first (one read when the log has them all); else each spec with
+    alternatives is tried alone, alternative by alternative, then everything is read with the ones found.
+    Which was used (and why the ones before it were not) is a note of the log."""
+    from ..exceptions import SelectorError
+
+    if not any(s.alternatives for s in specs):
+        log = read(path, specs, options)
+        return replace(log, specs=tuple(specs)), tuple(specs)
+    chosen = [s.choices()[0] for s in specs]
+    skipped: dict[int, list[str]] = {}
+    try:
+        log = read(path, chosen, options)
+    except SelectorError:
+        for i, s in enumerate(specs):
+            if not s.alternatives:
+                continue
+            why = []
+            for alt in s.alternatives:
+                try:
+                    read(path, [alt], options)
+                except SelectorError as e:
+                    why.append(f"{_shown(alt)} ({_why_not(e)})")
+                    continue
+                chosen[i] = alt
+                break
+            else:
+                raise SelectorError(f"none of the {len(s.alternatives)} alternatives is in the log: "
+                                    + "; ".join(why), source=str(path), where=f"signal {s.name}") from None
+            skipped[i] = why
+        log = read(path, chosen, options)
+    for i, s in enumerate(specs):
+        if s.alternatives:
+            k = s.alternatives.index(chosen[i]) + 1
+            note = f"{s.name}: read {_shown(chosen[i])} (alternative {k} of {len(s.alternatives)})"
+            if skipped.get(i):
+                note += "; not in the log: " + "; ".join(skipped[i])
+            log.notes.append(note)
+    return replace(log, specs=tuple(chosen)), tuple(chosen)
 
 
 def _checked(log: LogSignals, specs: Sequence[SignalSpec], skip_bad: bool) -> LogSignals:
@@ -253,7 +318,7 @@ def _checked(log: LogSignals, specs: Sequence[SignalSpec], skip_bad: bool) -> Lo
     if all(a is b for a, b in zip(signals, log.signals, strict=True)):
         return log
     return LogSignals(path=log.path, format=log.format, start_ns=log.start_ns, end_ns=log.end_ns,
-                      signals=tuple(signals), notes=log.notes)
+                      signals=tuple(signals), notes=log.notes, specs=log.specs)
 
 
 def log_info(path: Path, options: ReadOptions = DEFAULT_READ) -> dict:

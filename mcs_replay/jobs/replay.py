@@ -144,7 +144,7 @@ def run_replay_job(job: ReplayJob, *, command_line: Sequence[str] = (),
                          setpoint_mode=setpoint_mode, note=progress.info, signals=signals)
     log, grid, named = sampled.log, sampled.grid, sampled.pairs
     frame, frame_reason = resolve_frame(job.frame, frame_axes, log.format.value,
-                                        [s.selector for s in (*job.setpoints, *job.measured)], plant.name)
+                                        log.selectors(), plant.name)
     setpoints = to_model(sampled.setpoints, frame) if frame is not None else dict(sampled.setpoints)
     measured = to_model(sampled.measured, frame) if frame is not None else dict(sampled.measured)
     rate = sampled.rate.rate_hz

@@ -307,7 +307,7 @@ def _sample(job: SweepJob, log: Path, plant: Any, data: Any = None, *,
     if plant is None:
         return sampled, None, ""
     frame, reason = resolve_frame(job.frame, plant.frame_axes(job.setpoint_mode), sampled.log.format.value,
-                                  [s.selector for s in (*job.setpoints, *job.measured)], plant.name)
+                                  sampled.log.selectors(), plant.name)
     if frame is not None and to_model_frame:
         sampled = replace(sampled, setpoints=to_model(sampled.setpoints, frame),
                           measured=to_model(sampled.measured, frame))

@@ -397,7 +397,7 @@ def _read_log(path: Path, job: TuneJob, plant: Any, setpoint_mode: str) -> _LogD
                          note=lambda text: warnings.warn(f"{path}: {text}", McsReplayWarning, stacklevel=2))
     grid = sampled.grid
     frame, _ = resolve_frame(job.frame, plant.frame_axes(setpoint_mode), sampled.log.format.value,
-                             [s.selector for s in (*job.setpoints, *job.measured)], plant.name)
+                             sampled.log.selectors(), plant.name)
     setpoints, measured = sampled.setpoints, sampled.measured
     if frame is not None:
         setpoints, measured = to_model(setpoints, frame), to_model(measured, frame)
