@@ -8,7 +8,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import NamedTuple
 
-from ..exceptions import InputError
+from ..exceptions import InputError, SelectorError
 from ..signals import SignalSpec
 from . import DEFAULT_READ, MCAP_MAGIC, ULOG_MAGIC, LogFormat, LogSignals, ReadOptions, TimeSource
 
@@ -249,7 +249,6 @@ def _read_choosing(read: Callable, path: Path, specs: Sequence[SignalSpec],
     Every first choice at once first (one read when the log has them all); else each spec with
     alternatives is tried alone, alternative by alternative, then everything is read with the ones found.
     Which was used (and why the ones before it were not) is a note of the log."""
-    from ..exceptions import SelectorError
 
     if not any(s.alternatives for s in specs):
         log = read(path, specs, options)
