@@ -211,6 +211,11 @@ class Param:
     """The value used when the parameter is not given (None: no default)."""
     parse: Callable[[str], Any] = parse_float
     """Turns the text of a spec string into the value passed to the function."""
+    per_tick: bool = False
+    """The value counts ticks or is relative to the tick period h0 (MCS's ratio h0/h, a window of
+    samples): the same value is a different filter at another tick rate."""
+    instead_of: str | None = None
+    """The parameter this one replaces when given (MCS's ``h``, s, instead of ``ratio``)."""
 
 
 @dataclass(frozen=True)
@@ -238,6 +243,34 @@ class FilterDef:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "param_names", frozenset(p.name for p in self.params))
+
+    def per_tick(self, params: Mapping[str, Any]) -> list[str]:
+        """The parameters of a setting that are counted in ticks (:attr:`Param.per_tick`), given or in
+        effect by default (not replaced by an :attr:`Param.instead_of` given).
+
+        A setting with none is the same filter at every tick rate (up to its discretization); one with
+        some is a different filter on logs of different rates.
+
+        Parameters
+        ----------
+        params : mapping
+            The setting's parameters as given (a spec's ``params``).
+
+        Returns
+        -------
+        list of str
+            Their names, in declaration order; ``name (default)`` for one in effect by default.
+        """
+        replaced = {p.instead_of for p in self.params if p.instead_of and p.name in params}
+        out = []
+        for p in self.params:
+            if not p.per_tick:
+                continue
+            if p.name in params:
+                out.append(p.name)
+            elif p.default is not None and p.name not in replaced:
+                out.append(f"{p.name} (default)")
+        return out
 
     def param(self, name: str) -> Param:
         """Return the parameter called ``name``.

@@ -262,8 +262,9 @@ FILTER = FilterDef(
     func=mcs,
     params=(
         Param("ratio", "h0/h in (0, 1), or d1 (= 1/2 - √3/6, Lemma 2) or d2 (= 5/12, Lemma 3)",
-              default=DEFAULT_RATIO, parse=_parse_ratio),
-        Param("h", "the spline horizon, s (instead of ratio)"),
+              default=DEFAULT_RATIO, parse=_parse_ratio, per_tick=True),
+        Param("h", "the spline horizon, s (instead of ratio): the same filter at every tick rate",
+              instead_of="ratio"),
     ),
     resolve=_resolve,
     summary="Modified Cubic Spline online trajectory generator (Algorithm 1)",

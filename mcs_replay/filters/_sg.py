@@ -170,7 +170,7 @@ FILTER = FilterDef(
     func=sg,
     params=(
         Param("window", "samples fitted, the newest included (>= order + 1)", default=DEFAULT_WINDOW,
-              parse=parse_int),
+              parse=parse_int, per_tick=True),
         Param("order", f"degree of the fitted polynomial, 0 to {MAX_ORDER}", default=DEFAULT_ORDER,
               parse=parse_int),
     ),

@@ -66,6 +66,7 @@ from .sweep_grid import (
     parse_gains,
     parse_grid_spec,
     parse_run_grid_spec,
+    per_tick_settings,
 )
 
 __all__ = [
@@ -268,6 +269,10 @@ class SweepReport:
     """The files written."""
     skipped: list[tuple[str, str]] = field(default_factory=list)
     """With ``keep_going``: each log skipped and why (its error), in the logs' order."""
+    not_aggregated: dict[str, str] = field(default_factory=dict)
+    """The settings left out of :attr:`aggregates` (and so of every ranking) because the logs differ in
+    tick rate and the setting is given per tick: label -> why
+    (:func:`~mcs_replay.jobs.sweep_grid.per_tick_settings`). Their rows are in :attr:`rows`."""
 
 
 # --------------------------------------------------------------------------------------------------
@@ -446,7 +451,8 @@ def sweep_log(task: _Task, signals: Any = None) -> tuple[list[dict[str, Any]], d
             rows = (_closed_loop_rows(task, plant, sampled, frame) if plant is not None
                     else _open_loop_rows(task, sampled))
     notes = [str(w.message) for w in caught if issubclass(w.category, McsReplayWarning)]
-    info = {"log": str(task.log), "rate_hz": sampled.rate.rate_hz, "rate_reason": sampled.rate.reason,
+    info = {"log": str(task.log), "rate_hz": sampled.rate.rate_hz, "h0_s": h0,
+            "rate_reason": sampled.rate.reason,
             "n_ticks": len(sampled.grid), "frame": frame.value if frame is not None else "",
             "frame_reason": frame_reason}
     return rows, info, notes
@@ -456,6 +462,20 @@ def _initial(sampled: SampledLog, axis: str) -> float:
     x = sampled.setpoints[axis]
     m = sampled.measured.get(axis)
     return float(m[0]) if m is not None and math.isfinite(m[0]) else float(x[0])
+
+
+def _log_columns(job: SweepJob, sampled: SampledLog) -> dict[str, Any]:
+    """The log's own columns of its rows: ``h0_s`` (its tick period) and, when a signal had alternatives
+    (``A|B``), ``selectors`` (JSON: signal -> the selector read on this log; ``NAME/measured`` for the
+    measured states)."""
+    cols: dict[str, Any] = {"h0_s": sampled.grid.h0}
+    specs = [*job.setpoints, *job.measured]
+    if any(sp.alternatives for sp in specs):
+        n_sp = len(job.setpoints)
+        pairs = enumerate(zip(sampled.log.signals, sampled.log.specs, strict=True))
+        cols["selectors"] = json.dumps({(sig.name if i < n_sp else f"{sig.name}/measured"): used.selector
+                                        for i, (sig, used) in pairs}, ensure_ascii=False)
+    return cols
 
 
 def _open_loop_rows(task: _Task, sampled: SampledLog) -> list[dict[str, Any]]:
@@ -475,7 +495,7 @@ def _open_loop_rows(task: _Task, sampled: SampledLog) -> list[dict[str, Any]]:
         for axis, metrics in per_axis.items():
             rows.append({"log": str(task.log), "setting": s.label, "filter": s.filter.name, "axis": axis,
                          **_param_columns(s, None), "rate_hz": sampled.rate.rate_hz,
-                         "n_ticks": len(sampled.grid), **window,
+                         **_log_columns(task.job, sampled), "n_ticks": len(sampled.grid), **window,
                          **metrics[i], "not_meaningful": excluded})
     return rows
 
@@ -518,7 +538,8 @@ def _closed_loop_rows(task: _Task, plant: Any, sampled: SampledLog,
                                     command_limits=plant.command_limits, saturated=sig.get("saturated"),
                                     steps=steps[axis])
             rows.append({"log": str(task.log), "setting": s.label, "filter": s.filter.name, "axis": axis,
-                         **_param_columns(s, run), "rate_hz": sampled.rate.rate_hz, "n_ticks": len(grid),
+                         **_param_columns(s, run), "rate_hz": sampled.rate.rate_hz,
+                         **_log_columns(task.job, sampled), "n_ticks": len(grid),
                          **window, "mode": batch.mode.value, **model, "gains": gains,
                          "gains_given": ",".join(run.gains),
                          **{k: m[k] for k in names},
@@ -587,8 +608,8 @@ def aggregate_rows(rows: Sequence[dict[str, Any]], metrics: Sequence[Metric]) ->
     for mine in groups.values():
         first = mine[0]
         agg = {k: v for k, v in first.items() if k not in names
-               and k not in ("log", "n_ticks", "rate_hz", "undefined", "not_applicable", "not_meaningful",
-                             "pareto")
+               and k not in ("log", "n_ticks", "rate_hz", "h0_s", "selectors", "undefined", "not_applicable",
+                             "not_meaningful", "pareto")
                and k not in _WINDOW_COLUMNS}
         agg["n_logs"] = len(mine)
         out.append(agg)
@@ -922,6 +943,30 @@ def _evaluate(tasks: Sequence[tuple[_Task, Any]], executor: Any, n_logs: int,
     return merged
 
 
+def _per_tick(settings: Sequence[Setting], plant: Any, rates: Sequence[float]) -> dict[str, str]:
+    """The settings that are a different filter on the logs' different rates (label -> why)."""
+    if len(set(rates)) < 2:
+        return {}
+    specs = [(s.label, s.filter) for s in settings] if plant is None else \
+        [(s.label, r.filter) for s, r in zip(settings, _runs(plant, settings, {}), strict=True)]
+    return per_tick_settings(specs, rates)
+
+
+def _tell_rates(progress: Progress, logs: Sequence[dict[str, Any]], not_aggregated: dict[str, str]) -> None:
+    """Say each log's tick rate when they differ, and which settings are not aggregated for it."""
+    if len({i["rate_hz"] for i in logs}) < 2:
+        return
+    listed = ", ".join(f"{Path(i['log']).name} {i['rate_hz']:g} Hz (h0 = {i['h0_s'] * 1e3:.4g} ms)"
+                       for i in logs[:8]) + (f" and {len(logs) - 8} more" if len(logs) > 8 else "")
+    progress.info(f"the logs' tick rates differ: {listed}; a setting given in seconds is the same filter on "
+                  "each, its metrics still depend on the rate (give --rate to compare at one rate)")
+    if not_aggregated:
+        labels = list(not_aggregated)
+        shown = ", ".join(labels[:4]) + (f" and {len(labels) - 4} more" if len(labels) > 4 else "")
+        progress.info(f"not aggregated over the logs ({len(labels)} setting{'s' if len(labels) > 1 else ''}, "
+                      f"their rows are in the table): {shown}: {not_aggregated[labels[0]]}")
+
+
 def _emit(notes: Sequence[str], seen: set[str]) -> None:
     for note in notes:
         if note not in seen:
@@ -1031,13 +1076,9 @@ def run_sweep_job(job: SweepJob, progress: Progress | None = None) -> SweepRepor
         _emit(notes, seen)
         rows.extend(r)
         logs.append(info)
-    if not closed:
-        rates = {i["rate_hz"] for i in logs}
-        if len(rates) > 1:
-            listed = ", ".join(f"{r:g}" for r in sorted(rates))
-            progress.info(f"the logs have different tick rates ({listed} Hz): their metrics depend on it; "
-                          "give --rate to compare at one rate")
-    aggregates = aggregate_rows(rows, metrics)
+    not_aggregated = _per_tick(settings, plant, [i["rate_hz"] for i in logs])
+    _tell_rates(progress, logs, not_aggregated)
+    aggregates = aggregate_rows([r for r in rows if r["setting"] not in not_aggregated], metrics)
     if closed:
         defaults = plant.default_gains if plant is not None else "paper's"
         text = {s.label: _gains_text({**gains, **s.gains}, s.filter.name, defaults) for s in settings}
@@ -1057,7 +1098,7 @@ def run_sweep_job(job: SweepJob, progress: Progress | None = None) -> SweepRepor
             written.append(path)
             progress.info(f"wrote {path}")
     report = SweepReport(settings, metrics, closed, rows, aggregates, best, ranked_by, ranking, excluded,
-                         pareto_metrics, front, front_notes, logs, written, skipped)
+                         pareto_metrics, front, front_notes, logs, written, skipped, not_aggregated)
     if job.rrd is not None:
         progress.stage(f"writing {job.rrd}")
         _write_rrd(job, report, grids, plant, params, gains)
@@ -1072,8 +1113,9 @@ def run_sweep_job(job: SweepJob, progress: Progress | None = None) -> SweepRepor
 
 _ID_COLUMNS = ("log", "setting", "filter", "axis")
 _WINDOW_COLUMNS = ("window_start_s", "window_end_s", "window_start_log_time_ns", "window_end_log_time_ns")
-_META_COLUMNS = (*_WINDOW_COLUMNS, "rate_hz", "n_ticks", "n_logs", "mode", "setpoint_mode", "kinematics",
-                 "frame", "gains", "gains_given", "undefined", "not_applicable", "not_meaningful", "pareto")
+_META_COLUMNS = (*_WINDOW_COLUMNS, "rate_hz", "h0_s", "selectors", "n_ticks", "n_logs", "mode",
+                 "setpoint_mode", "kinematics", "frame", "gains", "gains_given", "undefined",
+                 "not_applicable", "not_meaningful", "pareto")
 
 
 def _write_table(path: Path, rows: Sequence[dict[str, Any]], metrics: Sequence[Metric]) -> None:

@@ -50,6 +50,7 @@ __all__ = [
     "parse_grid_spec",
     "parse_grid_values",
     "parse_run_grid_spec",
+    "per_tick_settings",
 ]
 
 MAX_SETTINGS = 100_000
@@ -513,4 +514,52 @@ def check_settings(settings: Sequence[Setting], h0: float, grids: Sequence[GridS
             more = f" (and {len(labels) - 1} more setting{'s' if len(labels) > 2 else ''} like it)" \
                 if len(labels) > 1 else ""
             warnings.warn(McsReplayWarning(f"filter {text!r}: {labels[0]}: {msg}{more}"), stacklevel=2)
+    return out
+
+
+def per_tick_settings(filters: Sequence[tuple[str, FilterSpec]], rates_hz: Sequence[float]) -> dict[str, str]:
+    """The settings that are not the same filter on logs of different tick rates, and why.
+
+    A setting whose generator is given per tick (:meth:`~mcs_replay.filters.FilterDef.per_tick`: MCS's
+    ``ratio`` = h0/h, Savitzky–Golay's ``window`` of samples; given or by default) means a different filter
+    at each rate: ``mcs:ratio=0.02`` is h = 1 s at 50 Hz and 0.1 s at 500 Hz. Given in seconds
+    (``mcs:h=0.1``, ``fd:tau=0.02``) or in other physical units (``cf2:wn=20``) it is the same filter.
+
+    Parameters
+    ----------
+    filters : sequence of (str, FilterSpec)
+        Per setting, its label and the generator it runs (closed loop: with the plant's paper
+        parameters filled in where the grid gives none).
+    rates_hz : sequence of float
+        The logs' tick rates, Hz.
+
+    Returns
+    -------
+    dict
+        Label -> reason, for the settings given per tick; empty when the logs share one rate.
+    """
+    rates = sorted({float(r) for r in rates_hz})
+    if len(rates) < 2:
+        return {}
+    out: dict[str, str] = {}
+    for label, spec in filters:
+        names = get_filter(spec.name).per_tick(spec.params)
+        if not names:
+            continue
+        what = ", ".join(names)
+        example = {"mcs": " (mcs:h=SECONDS, the spline horizon)",
+                   "sg": " (sg:span=SECONDS)"}.get(spec.name, "")
+        if spec.name == "mcs" and "h" not in spec.params:
+            from ..filters._mcs import resolve_ratio
+
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", McsReplayWarning)
+                try:
+                    r = resolve_ratio(1.0, spec.params.get("ratio"))
+                    what += (f": h = h0/ratio is {1.0 / (rates[0] * r):.4g} s at {rates[0]:g} Hz, "
+                             f"{1.0 / (rates[-1] * r):.4g} s at {rates[-1]:g} Hz")
+                except McsReplayError:
+                    pass
+        out[label] = (f"given per tick ({what}), so it is a different filter on logs of different tick "
+                      f"rates; give it in seconds{example} or one --rate")
     return out
