@@ -26,7 +26,7 @@ import math
 import numpy as np
 
 from ..exceptions import FilterParameterError
-from ._base import FilterDef, FilterOutput, LinearForm, Param, as_input, check_whole, parse_int
+from ._base import FilterDef, FilterOutput, LinearForm, Param, as_input, check_limit, check_whole, parse_int
 
 __all__ = ["DEFAULT_ORDER", "DEFAULT_WINDOW", "FILTER", "MAX_ORDER", "sg", "sg_coefficients", "sg_reference"]
 
@@ -37,6 +37,17 @@ DEFAULT_ORDER = 2
 """Polynomial degree: 2, the lowest that gives q̈; exact on ramps and parabolas."""
 MAX_ORDER = 10
 """Higher degrees make the fit ill-conditioned and are no use as a differentiator."""
+
+
+def _window(h0: float, window: int | None, span: float | None) -> int:
+    """The window in samples: ``window``, or ``span`` seconds back from the newest sample
+    (``round(span / h0) + 1`` samples, so the fit covers the same time at every tick rate)."""
+    if span is None:
+        return DEFAULT_WINDOW if window is None else window
+    if window is not None:
+        raise FilterParameterError("give either window (samples) or span (s), not both")
+    span = check_limit("span", span, "a positive number of seconds")
+    return round(span / h0) + 1
 
 
 def _check(window: int, order: int) -> tuple[int, int]:
@@ -85,17 +96,17 @@ def sg_coefficients(window: int, order: int, h0: float) -> np.ndarray:
     return W
 
 
-def sg_reference(x: np.ndarray, h0: float, window: int = DEFAULT_WINDOW, order: int = DEFAULT_ORDER,
-                 q0: float | None = None) -> FilterOutput:
+def sg_reference(x: np.ndarray, h0: float, window: int | None = None, order: int = DEFAULT_ORDER,
+                 span: float | None = None, q0: float | None = None) -> FilterOutput:
     """Fit the polynomial at every tick (the specification of :func:`sg`).
 
     Parameters
     ----------
-    x, h0, window, order, q0
+    x, h0, window, order, span, q0
         As :func:`sg`.
     """
     x, h0, q0 = as_input(x, h0, q0)
-    window, order = _check(window, order)
+    window, order = _check(_window(h0, window, span), order)
     V, span = _basis(window, order)
     T = span * h0
     n = x.shape[0]
@@ -111,18 +122,21 @@ def sg_reference(x: np.ndarray, h0: float, window: int = DEFAULT_WINDOW, order: 
     return FilterOutput(q, qd, qdd)
 
 
-def sg(x: np.ndarray, h0: float, window: int = DEFAULT_WINDOW, order: int = DEFAULT_ORDER,
-       q0: float | None = None) -> FilterOutput:
+def sg(x: np.ndarray, h0: float, window: int | None = None, order: int = DEFAULT_ORDER,
+       span: float | None = None, q0: float | None = None) -> FilterOutput:
     """Run the causal Savitzky–Golay differentiator over a setpoint sampled at period ``h0``.
 
     Parameters
     ----------
     x, h0
         See :mod:`mcs_replay.filters`.
-    window : int
-        The number of samples fitted, the newest included; >= order + 1; default 25.
+    window : int, optional
+        The number of samples fitted, the newest included; >= order + 1; default 25 (or from ``span``).
     order : int
         The degree of the fitted polynomial, 0 to 10; default 2.
+    span : float, optional
+        Instead of ``window``: the time the fit covers back from the newest sample, s; the window is
+        ``round(span / h0) + 1`` samples, so one span is the same fit (to a tick) at every tick rate.
     q0 : float, optional
         The value of the samples before the first tick; default ``x[0]``.
 
@@ -135,18 +149,19 @@ def sg(x: np.ndarray, h0: float, window: int = DEFAULT_WINDOW, order: int = DEFA
     ------
     FilterParameterError
         If ``window`` or ``order`` is not a whole number, ``order`` is outside
-        0 to 10 or ``window <= order``.
+        0 to 10 or ``window <= order``, ``span`` is not positive, or both ``window`` and ``span`` are given.
     """
     x, h0, q0 = as_input(x, h0, q0)
-    window, order = _check(window, order)
+    window, order = _check(_window(h0, window, span), order)
     W = sg_coefficients(window, order, h0)
     padded = np.concatenate((np.full(window - 1, q0), x))
     out = [np.convolve(padded, W[d], mode="valid") if d <= order else np.zeros(x.shape[0]) for d in range(3)]
     return FilterOutput(*out)
 
 
-def _resolve(h0: float, window: int = DEFAULT_WINDOW, order: int = DEFAULT_ORDER) -> dict[str, float]:
-    window, order = _check(window, order)
+def _resolve(h0: float, window: int | None = None, order: int = DEFAULT_ORDER,
+             span: float | None = None) -> dict[str, float]:
+    window, order = _check(_window(h0, window, span), order)
     W = sg_coefficients(window, order, h0)
     gains = np.sqrt(np.sum(W * W, axis=1))
     return {"window": float(window), "order": float(order), "span": (window - 1) * h0,
@@ -154,8 +169,9 @@ def _resolve(h0: float, window: int = DEFAULT_WINDOW, order: int = DEFAULT_ORDER
             "noise_gain_qdd": float(gains[2])}
 
 
-def _linear(h0: float, q0: float, window: int = DEFAULT_WINDOW, order: int = DEFAULT_ORDER) -> LinearForm:
-    window, order = _check(window, order)
+def _linear(h0: float, q0: float, window: int | None = None, order: int = DEFAULT_ORDER,
+            span: float | None = None) -> LinearForm:
+    window, order = _check(_window(h0, window, span), order)
     W = sg_coefficients(window, order, h0)
     m = window - 1  # state (x[k-1], ..., x[k-window+1]): the window's past samples
     A = np.eye(m, k=-1)
@@ -173,6 +189,8 @@ FILTER = FilterDef(
               parse=parse_int, per_tick=True),
         Param("order", f"degree of the fitted polynomial, 0 to {MAX_ORDER}", default=DEFAULT_ORDER,
               parse=parse_int),
+        Param("span", "the time fitted back from the newest sample, s (instead of window: "
+              "round(span/h0) + 1 samples, the same fit at every tick rate)", instead_of="window"),
     ),
     resolve=_resolve,
     summary="causal Savitzky–Golay: least-squares polynomial over the last samples, at the newest",
