@@ -32,7 +32,7 @@ import typer
 
 from .common import log_options, with_parameters
 
-__all__ = ["ConfigOpt", "log_command", "with_session"]
+__all__ = ["ConfigOpt", "log_command", "log_entries", "per_log_options", "with_session"]
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -50,6 +50,14 @@ class _Use:
 # every call, given or not), read by the command's wrapper. A context variable rather than a typer.Context
 # parameter, so that the commands' signatures gain only --config.
 _ACTIVE: ContextVar[_Use | None] = ContextVar("mcs_replay_session", default=None)
+# The session's [[logs]] entries the running command takes its logs from (empty: the command line named them)
+_ENTRIES: ContextVar[tuple[Any, ...]] = ContextVar("mcs_replay_log_entries", default=())
+
+
+def log_entries() -> tuple[Any, ...]:
+    """The ``[[logs]]`` entries (:class:`~mcs_replay.cli.session.LogEntry`) of the running command's session,
+    when its logs come from them; empty when the command line names the logs (which replaces the list)."""
+    return _ENTRIES.get()
 
 
 def _long_options(command: Any) -> dict[str, Any]:
@@ -80,6 +88,9 @@ def _load(ctx: typer.Context, param: typer.CallbackParam, value: Path | None) ->
                 use.lists[p.name] = (name, len(v))
             v = v[0]
         defaults[p.name] = v
+    logs = next((p for p in ctx.command.params if p.name == "logs"), None)
+    if session.logs and logs is not None:  # [[logs]]: the logs when the command line names none
+        defaults["logs"] = [str(e.path) for e in session.logs]
     ctx.default_map = {**(ctx.default_map or {}), **defaults}
     _ACTIVE.set(use)
     return value
@@ -197,10 +208,17 @@ def with_session(func: F) -> F:
     def wrapper(*args: Any, config: Path | None = None, **kwargs: Any) -> Any:
         use = _ACTIVE.get()
         _ACTIVE.set(None)
+        entries: tuple[Any, ...] = ()
         if config is not None and use is not None:
             changed = _apply(use, kwargs)
             _record_command_line(use.ctx, kwargs, changed)
-        return func(*args, **kwargs)
+            if use.session.logs and "logs" in kwargs and _source(use.ctx, "logs") == "DEFAULT_MAP":
+                entries = tuple(use.session.logs)
+        token = _ENTRIES.set(entries)
+        try:
+            return func(*args, **kwargs)
+        finally:
+            _ENTRIES.reset(token)
 
     return with_parameters(func, params, wrapper)
 
@@ -225,3 +243,49 @@ def log_command(name: str | None = None) -> Callable[[F], F]:
         return app.command(name)(with_session(log_options()(func)))
 
     return decorate
+
+
+def per_log_options(setpoints: Any, read: Any) -> tuple[Any, ...]:
+    """The running command's ``[[logs]]`` entries as jobs take them (:class:`~.jobs.sampling.LogOptions`).
+
+    Parameters
+    ----------
+    setpoints : list of SignalSpec
+        The command's ``-s`` (a log's own must give the same names: its rows line up with the others').
+    read : ReadOptions
+        The command's reading options; a log's own keys replace the ones they name.
+
+    Returns
+    -------
+    tuple of LogOptions
+        One per entry that sets anything (empty without ``[[logs]]`` or when the command line names the logs).
+
+    Raises
+    ------
+    SpecError
+        If an entry's setpoints are named otherwise than the command's; the message names the file and entry.
+    """
+    from dataclasses import fields, replace
+
+    from ..exceptions import SpecError
+    from ..jobs.sampling import LogOptions
+    from .common import signal_specs
+
+    attrs = {next(f for f in fl.metadata["flags"] if f.startswith("--"))[2:]: fl.name for fl in fields(read)}
+    out = []
+    use = _ENTRIES.get()
+    for i, entry in enumerate(use):
+        opts = entry.options
+        sp = signal_specs(opts["setpoint"]) if "setpoint" in opts else None
+        if sp is not None and [s.name for s in sp] != [s.name for s in setpoints]:
+            raise SpecError(f"the log's setpoints ({', '.join(s.name for s in sp)}) must be named as the "
+                            f"command's ({', '.join(s.name for s in setpoints)}), in the same order: write "
+                            "NAME=SELECTOR", where=f"key 'logs[{i}].setpoint'")
+        me = signal_specs(opts["measured"]) if "measured" in opts else None
+        changes = {attrs[k]: v for k, v in opts.items() if k in attrs}
+        if sp is None and me is None and not changes:
+            continue
+        out.append(LogOptions(Path(entry.path), None if sp is None else tuple(sp),
+                              None if me is None else tuple(me),
+                              replace(read, **changes) if changes else None))
+    return tuple(out)

@@ -35,8 +35,8 @@ from typing import Any, get_args, get_type_hints
 
 from ..exceptions import InputError, SpecError
 
-__all__ = ["KEYS", "Session", "closed_loop_choice", "load_session", "replayable_pairs", "spec_with_gains",
-           "starter_text"]
+__all__ = ["KEYS", "LogEntry", "Session", "closed_loop_choice", "load_session", "replayable_pairs",
+           "spec_with_gains", "starter_text"]
 
 _IDENT_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 _TOML_POS_RE = re.compile(r"\s*\(at line (\d+), column (\d+)\)\s*$")
@@ -59,6 +59,7 @@ class Kind(Enum):
     GAINS = "gains"  # "kp=45,ki=4.5" or {kp = 45, mcs = {kp = 40}}
     CHOICE = "choice"  # one of Key.choices (an enum's values)
     STEPS = "steps"  # "min_hold_s=0.3,hold_band=0.1" or {min_hold_s = 0.3}: StepDetection's fields
+    LOGS = "logs"  # [[logs]] tables: path, and the log's own setpoint, measured and reading options
 
 
 @dataclass(frozen=True)
@@ -141,11 +142,26 @@ KEYS: dict[str, Key] = {k.name: k for k in (
     Key("plot", Kind.PATH, "sweep: a PNG of the Pareto front to write"),
     Key("json", Kind.PATH, "tune: the history as JSON; fit --plant quadrotor-rate: the validation report"),
     Key("quiet", Kind.BOOL, "no progress on stderr"),
+    Key("logs", Kind.LOGS, "sweep/tune: the logs when none is named on the command line, each a [[logs]] "
+        "table: path, and its own setpoint, measured and reading options"),
 )}
 """Every key a session file may hold, by name: the reading options and the window's
 (:func:`_declared_keys`) and the other options of the commands."""
 
 _ATTRS = frozenset(k.attr for k in KEYS.values() if k.kind is not Kind.GAINS)
+
+_LOG_KEYS = ("setpoint", "measured", "time-column", "time-unit", "time-source", "recover", "skip-bad")
+"""What a ``[[logs]]`` entry may set for its log besides ``path``."""
+
+
+@dataclass(frozen=True)
+class LogEntry:
+    """One ``[[logs]]`` table: a log and what it reads differently from the file's and the command's keys."""
+
+    path: Path
+    """The log, resolved against the session file's folder."""
+    options: dict[str, Any] = field(default_factory=dict)
+    """Its own keys (``setpoint``, ``measured``: tuples of str; the reading options), by long option name."""
 
 
 @dataclass(frozen=True)
@@ -194,6 +210,8 @@ class Session:
         """
         out: dict[str, Any] = {}
         for key in KEYS.values():
+            if key.kind is Kind.LOGS:
+                continue  # not an option: the logs (sweep, tune) when the command line names none
             if key.kind is Kind.GAINS:
                 if self.gains:
                     out[key.name] = _gains_text(self.gains)
@@ -394,6 +412,42 @@ class _Checker:
                 flat[k] = self.number(f"{where}.{k}", val)
         return flat, per
 
+    def logs(self, where: str, v: Any) -> tuple[LogEntry, ...]:
+        if not isinstance(v, list) or not v:
+            raise self.fail(where, "expected [[logs]] tables (path = ..., setpoint = [...]), got "
+                                   f"{self._what(v)}")
+        out = []
+        for i, entry in enumerate(v):
+            w = f"{where}[{i}]"
+            if not isinstance(entry, dict):
+                raise self.fail(w, "expected a table (path = ..., setpoint = [...]), got "
+                                   f"{self._what(entry)}")
+            if "path" not in entry:
+                raise self.fail(w, "a [[logs]] table needs path")
+            options: dict[str, Any] = {}
+            for raw, x in entry.items():
+                name = raw.replace("_", "-")
+                if name == "path":
+                    continue
+                if name not in _LOG_KEYS:
+                    raise self.fail(f"{w}.{raw}", f"unknown key of a log (a [[logs]] table takes path, "
+                                                  f"{', '.join(_LOG_KEYS)})")
+                key = KEYS[name]
+                if key.kind is Kind.SIGNALS:
+                    options[name] = tuple(self.signal(f"{w}.{raw}[{j}]", y)
+                                          for j, y in enumerate(self.listed(f"{w}.{raw}", x)))
+                elif key.kind is Kind.BOOL:
+                    if not isinstance(x, bool):
+                        raise self.fail(f"{w}.{raw}", f"expected true or false, got {self._what(x)}")
+                    options[name] = x
+                else:
+                    options[name] = self.string(f"{w}.{raw}", x)
+                    if key.kind is Kind.CHOICE and options[name] not in key.choices:
+                        raise self.fail(f"{w}.{raw}", f"unknown {name.rpartition('-')[2]} {x!r} "
+                                                      f"({', '.join(key.choices)})")
+            out.append(LogEntry(self.file(f"{w}.path", entry["path"]), options))
+        return tuple(out)
+
     def file(self, where: str, v: Any) -> Path:
         p = Path(self.string(where, v)).expanduser()
         return p if p.is_absolute() else self.base / p
@@ -458,8 +512,8 @@ def load_session(path: Path) -> Session:
         if key is None:
             close = difflib.get_close_matches(name, list(KEYS), n=1)
             hint = f" (did you mean {close[0]!r}?)" if close else f" (keys: {', '.join(KEYS)})"
-            if name in ("log", "logs"):
-                hint = " (the log is named on the command line)"
+            if name == "log":
+                hint = " (the log is named on the command line; sweep and tune take [[logs]] tables)"
             raise c.fail(raw_key, f"unknown key{hint}")
         if key.attr in values or (key.kind is Kind.GAINS and "filter_gains" in values):
             raise c.fail(raw_key, "given twice (as - and _)")
@@ -497,6 +551,8 @@ def load_session(path: Path) -> Session:
             values[key.attr] = c.pairs_text(k, v, c.bound)
         elif key.kind is Kind.GAINS:
             values["gains"], values["filter_gains"] = c.gains(k, v)
+        elif key.kind is Kind.LOGS:
+            values[key.attr] = c.logs(k, v)
         elif key.kind is Kind.CHOICE:
             values[key.attr] = c.string(k, v)
             if values[key.attr] not in key.choices:  # "unknown unit 'min'" for time-unit

@@ -30,7 +30,7 @@ from .common import (
     signal_specs,
     step_detection,
 )
-from .config import log_command
+from .config import log_command, per_log_options
 
 __all__ = ["sweep"]
 
@@ -132,7 +132,8 @@ def sweep(
         noise=parse_noise(noise, seed), plant_params=plant_params, read=read, window=window, metric=metric,
         pareto=parse_pareto(pareto, plant is not None) if pareto else None,
         jobs=jobs, cluster=cluster, keep_going=keep_going, table=table, summary=summary, rrd=rrd, plot=plot,
-        step_detection=step_detection(steps))
+        step_detection=step_detection(steps),
+        per_log=per_log_options(signal_specs(setpoint), read))
     bar = ProgressBar(quiet, unit="log × setting")
     try:
         report = run_sweep_job(job, bar)

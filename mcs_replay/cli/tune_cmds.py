@@ -31,7 +31,7 @@ from .common import (
     signal_specs,
     step_detection,
 )
-from .config import log_command
+from .config import log_command, per_log_options
 
 __all__ = ["tune"]
 
@@ -103,7 +103,8 @@ def tune(
         particles=particles, seed=seed, setpoint_mode=setpoint_mode, frame=parse_frame(frame),
         kinematics=kinematics, mode=mode,
         noise=parse_noise(noise, seed), plant_params=plant_params, read=read, window=window,
-        json_out=json_out, cluster=cluster, step_detection=step_detection(steps))
+        json_out=json_out, cluster=cluster, step_detection=step_detection(steps),
+        per_log=per_log_options(signal_specs(setpoint), read))
     stages = Stages(quiet)
     try:
         report = run_tune_job(job, progress=stages)

@@ -13,9 +13,9 @@ ticks (one for the filter pipeline).
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any, TypeVar
 
 from ..exceptions import McsReplayError
 from ..io import DEFAULT_READ, LogSignals, ReadOptions
@@ -25,7 +25,21 @@ from ..ticks import DEFAULT_WINDOW, HeldSignals, RateChoice, Window, hold_pairs
 if TYPE_CHECKING:
     from ..sim.registry import PlantDef
 
-__all__ = ["SampledLog", "Sampling", "sample_log"]
+__all__ = ["LogOptions", "SampledLog", "Sampling", "for_log", "sample_log"]
+
+
+@dataclass(frozen=True)
+class LogOptions:
+    """What one log of a fleet reads differently from its job (a session file's ``[[logs]]`` table)."""
+
+    path: Path
+    """The log."""
+    setpoints: tuple[SignalSpec, ...] | None = None
+    """Its own ``-s`` (named as the job's); None: the job's."""
+    measured: tuple[SignalSpec, ...] | None = None
+    """Its own ``-m``; None: the job's."""
+    read: ReadOptions | None = None
+    """How it is read; None: the job's."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -37,6 +51,40 @@ class Sampling:
     window: Window = DEFAULT_WINDOW
     """The rate (None: the plant's control rate, or without a plant inferred from each log's setpoints) and
     the window, s from each log's start."""
+    per_log: tuple[LogOptions, ...] = ()
+    """Logs that read differently from the job (their own selectors or reading options):
+    :func:`for_log` gives the job as one of them sees it."""
+
+
+J = TypeVar("J", bound=Sampling)
+
+
+def for_log(job: J, path: Path) -> J:
+    """The job as one log sees it: its :class:`LogOptions` (if ``job.per_log`` has the path) put in.
+
+    Parameters
+    ----------
+    job : Sampling
+        A job with ``setpoints`` and ``measured`` (sweep, tune).
+    path : Path
+        One of its logs.
+
+    Returns
+    -------
+    Sampling
+        ``job`` itself, or a copy with the log's own ``setpoints``, ``measured`` and ``read``.
+    """
+    entry = next((e for e in job.per_log if Path(e.path) == Path(path)), None)
+    if entry is None:
+        return job
+    changes: dict[str, Any] = {}
+    if entry.setpoints is not None:
+        changes["setpoints"] = list(entry.setpoints)
+    if entry.measured is not None:
+        changes["measured"] = list(entry.measured)
+    if entry.read is not None:
+        changes["read"] = entry.read
+    return replace(job, **changes) if changes else job
 
 
 @dataclass(frozen=True, eq=False)

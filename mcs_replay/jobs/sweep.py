@@ -57,7 +57,7 @@ from ..metrics import DEFAULT_DETECTION, METRICS, Metric, StepDetection, scored_
 from ..signals import SignalSpec
 from ..sim import CompareMode, Noise, Run
 from .progress import NullProgress, Progress
-from .sampling import SampledLog, Sampling, sample_log
+from .sampling import SampledLog, Sampling, for_log, sample_log
 from .sweep_grid import (
     GridSpec,
     Setting,
@@ -299,12 +299,14 @@ def _plant_axes(plant: Any, setpoint_mode: str) -> tuple[str, ...]:
 def _read(job: SweepJob, log: Path) -> Any:
     from ..io.readers import read_signals
 
+    job = for_log(job, log)
     return read_signals(log, [*job.setpoints, *job.measured], job.read)
 
 
 def _sample(job: SweepJob, log: Path, plant: Any, data: Any = None, *,
             to_model_frame: bool = True) -> tuple[SampledLog, Frame | None, str]:
     """The log held on its grid, with a plant in the model's frame (``to_model_frame``), its frame and why."""
+    job = for_log(job, log)
     sampled = sample_log(log, job.setpoints, job.measured, read=job.read, window=job.window, plant=plant,
                          setpoint_mode=job.setpoint_mode, signals=data)
     for note in sampled.log.notes:
@@ -470,7 +472,7 @@ def _log_columns(job: SweepJob, sampled: SampledLog) -> dict[str, Any]:
     measured states)."""
     cols: dict[str, Any] = {"h0_s": sampled.grid.h0}
     specs = [*job.setpoints, *job.measured]
-    if any(sp.alternatives for sp in specs):
+    if any(sp.alternatives for sp in specs) or job.per_log:
         n_sp = len(job.setpoints)
         pairs = enumerate(zip(sampled.log.signals, sampled.log.specs, strict=True))
         cols["selectors"] = json.dumps({(sig.name if i < n_sp else f"{sig.name}/measured"): used.selector
@@ -495,7 +497,8 @@ def _open_loop_rows(task: _Task, sampled: SampledLog) -> list[dict[str, Any]]:
         for axis, metrics in per_axis.items():
             rows.append({"log": str(task.log), "setting": s.label, "filter": s.filter.name, "axis": axis,
                          **_param_columns(s, None), "rate_hz": sampled.rate.rate_hz,
-                         **_log_columns(task.job, sampled), "n_ticks": len(sampled.grid), **window,
+                         **_log_columns(for_log(task.job, task.log), sampled),
+                         "n_ticks": len(sampled.grid), **window,
                          **metrics[i], "not_meaningful": excluded})
     return rows
 
@@ -539,7 +542,7 @@ def _closed_loop_rows(task: _Task, plant: Any, sampled: SampledLog,
                                     steps=steps[axis])
             rows.append({"log": str(task.log), "setting": s.label, "filter": s.filter.name, "axis": axis,
                          **_param_columns(s, run), "rate_hz": sampled.rate.rate_hz,
-                         **_log_columns(task.job, sampled), "n_ticks": len(grid),
+                         **_log_columns(for_log(task.job, task.log), sampled), "n_ticks": len(grid),
                          **window, "mode": batch.mode.value, **model, "gains": gains,
                          "gains_given": ",".join(run.gains),
                          **{k: m[k] for k in names},

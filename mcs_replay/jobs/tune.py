@@ -56,7 +56,7 @@ from ..metrics import DEFAULT_DETECTION, StepDetection, Steps
 from ..signals import SignalSpec
 from ..sim import CompareMode, Noise, Run
 from .progress import NullProgress, Progress
-from .sampling import Sampling, sample_log
+from .sampling import Sampling, for_log, sample_log
 
 __all__ = [
     "DEFAULT_BOUNDS",
@@ -392,6 +392,7 @@ class _LogData:
 def _read_log(path: Path, job: TuneJob, plant: Any, setpoint_mode: str) -> _LogData:
     """The log's setpoints (and measured states) held at the plant's ticks, as ``replay`` samples them,
     in the model's frame."""
+    job = for_log(job, path)
     sampled = sample_log(path, job.setpoints, job.measured, read=job.read, window=job.window, plant=plant,
                          setpoint_mode=setpoint_mode,
                          note=lambda text: warnings.warn(f"{path}: {text}", McsReplayWarning, stacklevel=2))
