@@ -1,4 +1,4 @@
-"""Mixed fleets (issue 14): one vehicle's logs in three formats, old and new PX4 topics, logs of different rates.
+"""Mixed fleets (issue 14): one vehicle's logs in three formats, old and new PX4 topics, different rates.
 
 The fleet is made from one real ULog of the shared data, the way a user gets it: the ULog itself, the folder
 pyulog's ``ulog2csv`` writes of it, and an MCAP of it written by the project's own ULog -> MCAP conversion
@@ -49,7 +49,8 @@ def _ros2_mcap(ulg: Path, out: Path) -> Path:
 
     source, records = ulog_source(ulg)
     keep = ("vehicle_rates_setpoint", "vehicle_angular_velocity")
-    channels = [replace(c, topic=f"/fmu/out/{c.topic}") for c in source if c.topic in keep and c.topic != LOG_TOPIC]
+    channels = [replace(c, topic=f"/fmu/out/{c.topic}") for c in source
+                if c.topic in keep and c.topic != LOG_TOPIC]
     assert len(channels) == 2
     write_augmented_mcap(out, [], input_path=None, command_line=["test"], version="test",
                          extra_records=records, source_channels=channels)
@@ -123,13 +124,15 @@ def test_a_ulog_its_ulog2csv_folder_and_a_ros2_mcap_sweep_in_one_command(fleet, 
     assert f"{ulg}: roll: read vehicle_rates_setpoint.roll (alternative 1 of 2)" in err
     # the same flight in three formats: the same rate and the same numbers (the folder and the MCAP start at
     # the first message, the ULog at its header, so the ticks may sit apart by part of one period)
-    assert {r["rate_hz"] for r in rows} == {rows[0]["rate_hz"]} and float(rows[0]["h0_s"]) == pytest.approx(0.02)
+    assert {r["rate_hz"] for r in rows} == {rows[0]["rate_hz"]}
+    assert float(rows[0]["h0_s"]) == pytest.approx(0.02)
     for setting in ("mcs[h=0.1]", "mcs[h=0.3]", "fd[tau=0.02]"):
         v = np.array([float(r["rms_qd"]) for r in rows if r["setting"] == setting])
         assert v.shape == (3,) and np.all(np.isfinite(v)) and v.min() > 0
         np.testing.assert_allclose(v, v[0], rtol=0.02)
     agg = {r["setting"]: r for r in _rows(summary)}
-    assert set(agg) == {"mcs[h=0.1]", "mcs[h=0.3]", "fd[tau=0.02]"} and {r["n_logs"] for r in agg.values()} == {"3"}
+    assert set(agg) == {"mcs[h=0.1]", "mcs[h=0.3]", "fd[tau=0.02]"}
+    assert {r["n_logs"] for r in agg.values()} == {"3"}
     assert "best setting per metric — roll, 3 settings, 3 logs" in out
 
 
@@ -166,12 +169,13 @@ measured = [{{name = "roll", selector = "/fmu/out/vehicle_angular_velocity.xyz[0
 @needs_shared
 def test_no_alternative_in_a_log_is_one_line_naming_the_log_and_every_alternative(fleet, capsys, tmp_path):
     ulg, _, mcap = fleet
-    code, _, err = cli_in_process(capsys, "sweep", str(ulg), str(mcap), "-s", "roll=vehicle_rates_setpoint.roll|"
-                                  "/fmu/out/vehicle_rates_setpoint.roll", "-m",
+    code, _, err = cli_in_process(capsys, "sweep", str(ulg), str(mcap), "-s", ROLL_SP, "-m",
                                   "roll=vehicle_angular_velocity.xyz[0]|/fmu/in/vehicle_angular_velocity.xyz[0]",
                                   "-f", "mcs:h=0.1", "--table", str(tmp_path / "t.csv"), "-q", "--jobs", "1")
-    line = assert_one_line_error(code, err, str(mcap), "signal roll", "none of the 2 alternatives is in the log",
-                                 "vehicle_angular_velocity.xyz[0] (", "/fmu/in/vehicle_angular_velocity.xyz[0] (")
+    line = assert_one_line_error(code, err, str(mcap), "signal roll",
+                                 "none of the 2 alternatives is in the log",
+                                 "vehicle_angular_velocity.xyz[0] (",
+                                 "/fmu/in/vehicle_angular_velocity.xyz[0] (")
     assert "/fmu/out/vehicle_angular_velocity" in line  # the reader's reason names the topics it has
     assert not (tmp_path / "t.csv").exists()
 
@@ -184,7 +188,8 @@ def test_old_and_new_ulogs_read_the_body_rate_each_has(old_ulog, capsys, tmp_pat
 
     spec = parse_signal_spec("roll=vehicle_angular_velocity.xyz[0]|vehicle_attitude.rollspeed")
     old, new = read_signals(old_ulog, [spec]), read_signals(NEW, [spec])
-    assert old.selectors() == ["vehicle_attitude.rollspeed"] and new.selectors() == ["vehicle_angular_velocity.xyz[0]"]
+    assert old.selectors() == ["vehicle_attitude.rollspeed"]
+    assert new.selectors() == ["vehicle_angular_velocity.xyz[0]"]
     assert any("not in the log: vehicle_angular_velocity.xyz[0] (no topic" in n for n in old.notes)
     # the body rate as read is the log's: the old log's rollspeed equals the field pyulog gives
     from pyulog import ULog
@@ -193,7 +198,8 @@ def test_old_and_new_ulogs_read_the_body_rate_each_has(old_ulog, capsys, tmp_pat
     np.testing.assert_array_equal(old.signals[0].values, att.data["rollspeed"].astype(np.float64))
 
     table, summary = tmp_path / "t.csv", tmp_path / "s.csv"
-    code, out, err = cli_in_process(capsys, "sweep", str(old_ulog), str(NEW), "-s", "roll=vehicle_rates_setpoint.roll",
+    code, out, err = cli_in_process(capsys, "sweep", str(old_ulog), str(NEW),
+                                    "-s", "roll=vehicle_rates_setpoint.roll",
                                     "-m", "roll=vehicle_angular_velocity.xyz[0]|vehicle_attitude.rollspeed",
                                     "-f", "mcs:ratio=0.1", "-f", "mcs:h=0.2", "-f", "sg:span=0.2",
                                     "-f", "sg:window=11", "--table", str(table), "--summary", str(summary),
@@ -210,7 +216,8 @@ def test_old_and_new_ulogs_read_the_body_rate_each_has(old_ulog, capsys, tmp_pat
     agg = {r["setting"]: r for r in _rows(summary)}
     assert set(agg) == {"mcs[h=0.2]", "sg[span=0.2]"} and {r["n_logs"] for r in agg.values()} == {"2"}
     assert {r["setting"] for r in rows} == {"mcs[ratio=0.1]", "mcs[h=0.2]", "sg[span=0.2]", "sg[window=11]"}
-    assert "the logs' tick rates differ: sample.ulg" in err and "sample_px4_events.ulg 50 Hz (h0 = 20 ms)" in err
+    assert "the logs' tick rates differ: sample.ulg" in err
+    assert "sample_px4_events.ulg 50 Hz (h0 = 20 ms)" in err
     assert "not aggregated over the logs (2 settings" in err and "mcs[ratio=0.1], sg[window=11]" in err
     assert "h = h0/ratio is 0.2 s at 50 Hz" in err
     assert "mcs[ratio=0.1]" not in out  # never ranked
@@ -243,3 +250,60 @@ def test_sg_span_is_the_window_in_seconds():
         sg(x, 0.01, window=5, span=0.2)
     with pytest.raises(FilterParameterError, match="span must be"):
         sg(x, 0.01, span=-1.0)
+
+
+# ---- [[logs]] in session files --------------------------------------------------------------------
+
+def test_readme_fleet_session_loads(tmp_path):
+    import re
+
+    from mcs_replay.cli.session import load_session
+
+    from .conftest import REPO
+
+    block = next(b for b in re.findall(r"```toml\n(.*?)```", (REPO / "README.md").read_text(), flags=re.S)
+                 if "[[logs]]" in b)
+    path = tmp_path / "fleet.toml"
+    path.write_text(block)
+    s = load_session(path)
+    assert [e.path for e in s.logs] == [tmp_path / "flights/2024-05-01.ulg", tmp_path / "flights/2024-05-02",
+                                        tmp_path / "flights/2024-05-03.mcap", tmp_path / "bench/rig.csv"]
+    assert s.logs[0].options == {}
+    assert s.logs[2].options["setpoint"] == ("roll=/fmu/out/vehicle_rates_setpoint.roll",)
+    assert s.logs[3].options == {"time-column": "t_us", "time-unit": "us",
+                                 "setpoint": ("roll=roll_rate_sp [rad/s]",),
+                                 "measured": ("roll=gyro_x [rad/s]",)}
+    assert "logs" not in s.options()  # not an option: the logs when the command line names none
+
+
+@pytest.mark.parametrize(("text", "fragments"), [
+    ('[[logs]]\nsetpoint = ["a"]\n', ("key 'logs[0]'", "needs path")),
+    ('[[logs]]\npath = "a.ulg"\nrate = 50\n', ("key 'logs[0].rate'", "unknown key of a log", "time-column")),
+    ('[[logs]]\npath = "a.ulg"\ntime-unit = "min"\n', ("key 'logs[0].time-unit'", "unknown unit 'min'")),
+    ('logs = "a.ulg"\n', ("key 'logs'", "expected [[logs]] tables")),
+])
+def test_bad_logs_tables_are_one_line_naming_the_key(tmp_path, capsys, text, fragments):
+    session = tmp_path / "s.toml"
+    session.write_text(text)
+    code, _, err = cli_in_process(capsys, "sweep", "--config", str(session), "-s", "x", "-f", "mcs")
+    assert_one_line_error(code, err, str(session), *fragments)
+
+
+def test_a_logs_setpoints_must_be_named_as_the_commands(tmp_path, capsys):
+    from .conftest import SAMPLES
+
+    session = tmp_path / "s.toml"
+    heli = json.dumps(str(SAMPLES / "helicopter_telemetry.csv"))
+    session.write_text(f'setpoint = ["setpoint"]\n[[logs]]\npath = {heli}\nsetpoint = ["angle"]\n')
+    code, _, err = cli_in_process(capsys, "sweep", "--config", str(session), "-f", "mcs:h=0.1", "-q")
+    assert_one_line_error(code, err, "logs[0].setpoint", "must be named as the command's (setpoint)")
+
+
+def test_export_of_sg_span_is_the_window_it_stands_for(capsys):
+    code, by_span, err = cli_in_process(capsys, "export", "sg:span=0.05", "--rate", "100", "--lang", "c")
+    assert code == 0, err
+    code, by_window, err = cli_in_process(capsys, "export", "sg:window=6", "--rate", "100", "--lang", "c")
+    assert code == 0, err
+    assert "to the last 6 samples" in by_span
+    body = [ln for ln in by_span.splitlines() if not ln.lstrip().startswith(("*", "/*", "//"))]
+    assert body == [ln for ln in by_window.splitlines() if not ln.lstrip().startswith(("*", "/*", "//"))]

@@ -29,6 +29,7 @@ from ..filters._cf2 import cf2_transition
 from ..filters._fd import _check as _fd_check
 from ..filters._mcs import mcs_coefficients, resolve_ratio
 from ..filters._sg import _check as _sg_check
+from ..filters._sg import _window as _sg_window
 from ..filters._sg import sg_coefficients
 from ..spec import FilterSpec
 
@@ -238,7 +239,8 @@ def _cf2(spec: FilterSpec, h0: float) -> dict[str, Any]:
 
 
 def _sg(spec: FilterSpec, h0: float) -> dict[str, Any]:
-    window, order = _sg_check(spec.params.get("window", 25), spec.params.get("order", 2))
+    window, order = _sg_check(_sg_window(h0, spec.params.get("window"), spec.params.get("span")),
+                              spec.params.get("order", 2))
     if window < 2:
         raise SpecError("sg with window = 1 is the setpoint itself (q = x, q' = q'' = 0): nothing to export")
     W = sg_coefficients(window, order, h0)

@@ -966,8 +966,9 @@ def _tell_rates(progress: Progress, logs: Sequence[dict[str, Any]], not_aggregat
     if not_aggregated:
         labels = list(not_aggregated)
         shown = ", ".join(labels[:4]) + (f" and {len(labels) - 4} more" if len(labels) > 4 else "")
-        progress.info(f"not aggregated over the logs ({len(labels)} setting{'s' if len(labels) > 1 else ''}, "
-                      f"their rows are in the table): {shown}: {not_aggregated[labels[0]]}")
+        warnings.warn(McsReplayWarning(  # a warning: -q leaves it on the terminal
+            f"not aggregated over the logs ({len(labels)} setting{'s' if len(labels) > 1 else ''}, their "
+            f"rows are in the table): {shown}: {not_aggregated[labels[0]]}"), stacklevel=3)
 
 
 def _emit(notes: Sequence[str], seen: set[str]) -> None:
