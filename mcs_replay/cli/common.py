@@ -268,10 +268,12 @@ SetpointOpt = Annotated[list[str], typer.Option(
     "(vehicle_rates_setpoint.roll, vehicle_angular_velocity.xyz[2], vehicle_attitude:1.q[0]); or a "
     "transform of one: roll(Q), pitch(Q), yaw(Q) of a quaternion Q (vehicle_attitude_setpoint.q_d; w, x, y, "
     "z), unwrap(ANGLE) of an angle that wraps at ±π. SCALE multiplies every sample (e.g. stick [-1, 1] -> "
-    "rad). `mcs-replay info LOG` lists the selectors.")]
+    "rad). A|B|...: alternatives, each log read by the first it has (a ULog's vehicle_rates_setpoint.roll, "
+    "a ROS 2 MCAP's /fmu/out/vehicle_rates_setpoint.roll). `mcs-replay info LOG` lists the selectors.")]
 MeasuredOpt = Annotated[list[str] | None, typer.Option(
     "-m", "--measured", metavar="[NAME=]SELECTOR", show_default="none",
-    help="The measured state of the setpoint of the same NAME (selectors and transforms as -s); unnamed, "
+    help="The measured state of the setpoint of the same NAME (selectors, transforms and alternatives as "
+    "-s); unnamed, "
     "it is the only setpoint's. A NAME that is no setpoint's is an error.")]
 FilterOpt = Annotated[list[str], typer.Option(
     "-f", "--filter", metavar="NAME[:key=value,...]",
