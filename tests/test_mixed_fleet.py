@@ -203,7 +203,7 @@ def test_old_and_new_ulogs_read_the_body_rate_each_has(old_ulog, capsys, tmp_pat
                                     "-m", "roll=vehicle_angular_velocity.xyz[0]|vehicle_attitude.rollspeed",
                                     "-f", "mcs:ratio=0.1", "-f", "mcs:h=0.2", "-f", "sg:span=0.2",
                                     "-f", "sg:window=11", "--table", str(table), "--summary", str(summary),
-                                    "--jobs", "1")
+                                    "--rrd", str(tmp_path / "fleet.rrd"), "--jobs", "1")
     assert code == 0, err
     rows = _rows(table)
     rates = {r["log"]: float(r["rate_hz"]) for r in rows}
@@ -221,6 +221,7 @@ def test_old_and_new_ulogs_read_the_body_rate_each_has(old_ulog, capsys, tmp_pat
     assert "not aggregated over the logs (2 settings" in err and "mcs[ratio=0.1], sg[window=11]" in err
     assert "h = h0/ratio is 0.2 s at 50 Hz" in err
     assert "mcs[ratio=0.1]" not in out  # never ranked
+    assert (tmp_path / "fleet.rrd").stat().st_size > 0  # its metric panels leave the two out
 
 
 def test_per_tick_settings_are_those_whose_meaning_depends_on_the_tick():

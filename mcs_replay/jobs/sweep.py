@@ -1321,8 +1321,9 @@ def _write_rrd(job: SweepJob, report: SweepReport, grids: Sequence[GridSpec], pl
                         color = _COLORS[(gi * len(axes) + ai) % len(_COLORS)]
                         idx = np.array([s.index[p] for s in members], dtype=np.int64)
                         # a metric not meaningful for a setting is a gap, as it is out of the ranking
-                        vals = np.array([math.nan if m.name in _excluded(agg[(s.label, axis)])
-                                         else agg[(s.label, axis)][f"{m.name}_mean"] for s in members])
+                        # (a setting not aggregated over logs of different rates is a gap too)
+                        vals = np.array([math.nan if (a := agg.get((s.label, axis))) is None
+                                         or m.name in _excluded(a) else a[f"{m.name}_mean"] for s in members])
                         name = " ".join(t for t in (glabel, axis if len(axes) > 1 else "") if t) or m.name
                         path = f"{root}/{entity_path(m.name, glabel or 'all', axis)}"
                         series.append(Series(path, name, idx, vals.astype(np.float64), color, 2.0,
