@@ -308,3 +308,32 @@ def test_export_of_sg_span_is_the_window_it_stands_for(capsys):
     assert "to the last 6 samples" in by_span
     body = [ln for ln in by_span.splitlines() if not ln.lstrip().startswith(("*", "/*", "//"))]
     assert body == [ln for ln in by_window.splitlines() if not ln.lstrip().startswith(("*", "/*", "//"))]
+
+
+@needs_shared
+def test_tune_takes_its_logs_and_their_own_measured_states_from_logs_tables(old_ulog, capsys, tmp_path):
+    session = tmp_path / "tune.toml"
+    session.write_text(f"""
+setpoint = ["roll_rate=vehicle_rates_setpoint.roll"]
+measured = ["roll_rate=vehicle_angular_velocity.xyz[0]"]
+plant = "quadrotor"
+mode = "rate"
+run = ["mcs"]
+params = "h"
+bounds = "h=0.02:0.5"
+
+[[logs]]
+path = {json.dumps(str(NEW))}
+[[logs]]
+path = {json.dumps(str(old_ulog))}
+measured = ["roll_rate=vehicle_attitude.rollspeed"]
+""")
+    small = ("--budget", "4", "--particles", "2", "--end", "10", "-q")
+    code, out, err = cli_in_process(capsys, "tune", "--config", str(session), *small)
+    assert code == 0, err
+    assert "--run 'mcs:h=" in out and "istae of the recorded response" in out
+    # without its own measured state the old log has no vehicle_angular_velocity: one line naming it
+    own = 'measured = ["roll_rate=vehicle_attitude.rollspeed"]\n'
+    session.write_text(session.read_text().replace(own, ""))
+    code, _, err = cli_in_process(capsys, "tune", "--config", str(session), *small)
+    assert_one_line_error(code, err, str(old_ulog), "vehicle_angular_velocity")
