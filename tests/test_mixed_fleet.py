@@ -337,3 +337,39 @@ measured = ["roll_rate=vehicle_attitude.rollspeed"]
     session.write_text(session.read_text().replace(own, ""))
     code, _, err = cli_in_process(capsys, "tune", "--config", str(session), *small)
     assert_one_line_error(code, err, str(old_ulog), "vehicle_angular_velocity")
+
+
+# ---- how alternatives are chosen, on a small CSV ------------------------------------------------------
+
+@pytest.fixture
+def small_csv(tmp_path) -> Path:
+    path = tmp_path / "log.csv"
+    path.write_text("t,a,c\n" + "".join(f"{k * 0.01},{k},{2 * k}\n" for k in range(20)))
+    return path
+
+
+def test_alternatives_choose_per_spec_and_say_why(small_csv):
+    from mcs_replay.io.readers import read_signals
+
+    specs = [parse_signal_spec("x=b|a*2"), parse_signal_spec("y=c|d")]  # the first misses b, the second has c
+    log = read_signals(small_csv, specs)
+    assert log.selectors() == ["a", "c"] and [s.scale for s in log.specs] == [2.0, 1.0]
+    np.testing.assert_array_equal(log.signals[0].values, 2.0 * np.arange(20))
+    np.testing.assert_array_equal(log.signals[1].values, 2.0 * np.arange(20))
+    said = "x: read a*2 (alternative 2 of 2); not in the log: b (no column 'b'"
+    assert any(n.startswith(said) for n in log.notes)
+    assert "y: read c (alternative 1 of 2)" in log.notes
+    one = read_signals(small_csv, [parse_signal_spec("x=b|e|a"), parse_signal_spec("c")])  # one spec of them
+    assert one.selectors() == ["a", "c"]
+    assert any("x: read a (alternative 3 of 3); not in the log: b (" in n and "; e (" in n for n in one.notes)
+
+
+def test_an_error_of_another_signal_is_told_of_that_signal(small_csv):
+    from mcs_replay.io.readers import read_signals
+
+    with pytest.raises(SelectorError) as e:
+        read_signals(small_csv, [parse_signal_spec("x=b|a"), parse_signal_spec("y=zz")])
+    assert "zz" in str(e.value) and "alternatives" not in str(e.value)
+    none = r"signal x: none of the 2 alternatives is in the log: b \(.*\); e \("
+    with pytest.raises(SelectorError, match=none):
+        read_signals(small_csv, [parse_signal_spec("x=b|e"), parse_signal_spec("y=c")])

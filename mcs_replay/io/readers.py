@@ -242,13 +242,37 @@ def _why_not(e: SelectorError) -> str:
     return text if len(text) <= 160 else text[:157] + "..."
 
 
+def _next_alternatives(read: Callable, path: Path, specs: Sequence[SignalSpec], chosen: list[SignalSpec],
+                       options: ReadOptions, first: SelectorError,
+                       skipped: dict[int, list[str]]) -> LogSignals | None:
+    """With one spec of alternatives: the log read with the first of its later ones that succeeds (``chosen``
+    and ``skipped`` updated), or None (``chosen`` as it was) if there are several or none succeeds."""
+    which = [i for i, s in enumerate(specs) if s.alternatives]
+    if len(which) != 1:
+        return None
+    i = which[0]
+    why = [f"{_shown(chosen[i])} ({_why_not(first)})"]
+    for alt in specs[i].alternatives[1:]:
+        try:
+            log = read(path, [*chosen[:i], alt, *chosen[i + 1:]], options)
+        except SelectorError as e:
+            why.append(f"{_shown(alt)} ({_why_not(e)})")
+            continue
+        chosen[i] = alt
+        skipped[i] = why
+        return log
+    return None
+
+
 def _read_choosing(read: Callable, path: Path, specs: Sequence[SignalSpec],
                    options: ReadOptions) -> tuple[LogSignals, tuple[SignalSpec, ...]]:
     """Read the specs, each with alternatives (``A|B``) as the first one the log has; the specs used.
 
-    Every first choice at once first (one read when the log has them all); else each spec with
-    alternatives is tried alone, alternative by alternative, then everything is read with the ones found.
-    Which was used (and why the ones before it were not) is a note of the log."""
+    Every first choice at once first (one read when the log has them all). Else, with one spec of
+    alternatives, everything again with its next alternative, until a read succeeds (which shows the
+    earlier ones were what the log lacks); with several, or if none succeeds, each spec of alternatives
+    alone, alternative by alternative, then everything with the ones found (so that an error is told
+    of the spec it is about). Which was used (and why the ones before it were not) is a note of the log."""
 
     if not any(s.alternatives for s in specs):
         log = read(path, specs, options)
@@ -257,7 +281,9 @@ def _read_choosing(read: Callable, path: Path, specs: Sequence[SignalSpec],
     skipped: dict[int, list[str]] = {}
     try:
         log = read(path, chosen, options)
-    except SelectorError:
+    except SelectorError as first:
+        log = _next_alternatives(read, path, specs, chosen, options, first, skipped)
+    if log is None:
         for i, s in enumerate(specs):
             if not s.alternatives:
                 continue
