@@ -226,14 +226,15 @@ class SweepReport:
     """Whether the settings drove a plant."""
     rows: list[dict[str, Any]]
     """One per log × setting × axis: ``log``, ``setting``, ``filter``, ``axis``, every parameter as its own
-    column, ``rate_hz``, ``n_ticks``, closed loop also ``mode``, ``setpoint_mode``, ``kinematics``,
-    ``frame`` (the log's, :mod:`mcs_replay.frames`), ``gains`` (every gain used, JSON) and
-    ``gains_given`` (the keys set by the grid or ``--gains``; the others are the paper's for the filter),
-    then the metrics, then (closed loop) ``undefined`` (JSON: metric -> why it is NaN) and
-    ``not_applicable`` (the NaN metrics that are the setpoint's or the plant's, not the run's: comma-
-    separated), (open loop) ``not_meaningful`` (JSON: metric -> why it does not rank this setting,
-    :func:`mcs_replay.pareto.not_meaningful`; the value is kept), and ``pareto`` (bool: the setting is
-    on this log's and axis's Pareto front of :attr:`pareto_metrics`, by the row's own values)."""
+    column, ``rate_hz``, ``h0_s`` (the log's tick period), ``selectors`` (with alternatives or per-log
+    selectors: JSON, signal -> the selector read on the log), ``n_ticks``, closed loop also ``mode``,
+    ``setpoint_mode``, ``kinematics``, ``frame`` (the log's, :mod:`mcs_replay.frames`), ``gains`` (every
+    gain used, JSON) and ``gains_given`` (the keys set by the grid or ``--gains``; the others are the
+    paper's for the filter), then the metrics, then (closed loop) ``undefined`` (JSON: metric -> why it is
+    NaN) and ``not_applicable`` (the NaN metrics that are the setpoint's or the plant's, not the run's:
+    comma- separated), (open loop) ``not_meaningful`` (JSON: metric -> why it does not rank this setting,
+    :func:`mcs_replay.pareto.not_meaningful`; the value is kept), and ``pareto`` (bool: the setting is on
+    this log's and axis's Pareto front of :attr:`pareto_metrics`, by the row's own values)."""
     aggregates: list[dict[str, Any]]
     """One per setting × axis: ``setting``, ``filter``, ``axis``, parameters, ``gains``, ``n_logs``,
     ``<metric>_mean``, ``_median``, ``_worst`` per metric (module docstring), ``undefined`` (JSON:
@@ -263,8 +264,8 @@ class SweepReport:
     """Per axis: ``axis``, ``n_settings``, ``n_front``, ``left_out`` (settings never on the front: a mean
     NaN or infinite, or a metric not meaningful for them) and ``why`` (one line, ``""`` if none)."""
     logs: list[dict[str, Any]]
-    """Per log: ``log``, ``rate_hz``, ``rate_reason``, ``n_ticks``, ``frame`` and ``frame_reason`` (closed
-    loop; ``""`` open loop or for a plant without a frame)."""
+    """Per log: ``log``, ``rate_hz``, ``h0_s``, ``rate_reason``, ``n_ticks``, ``frame`` and ``frame_reason``
+    (closed loop; ``""`` open loop or for a plant without a frame)."""
     written: list[Path]
     """The files written."""
     skipped: list[tuple[str, str]] = field(default_factory=list)
