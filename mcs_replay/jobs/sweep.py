@@ -232,7 +232,7 @@ class SweepReport:
     gain used, JSON) and ``gains_given`` (the keys set by the grid or ``--gains``; the others are the
     paper's for the filter), then the metrics, then (closed loop) ``undefined`` (JSON: metric -> why it is
     NaN) and ``not_applicable`` (the NaN metrics that are the setpoint's or the plant's, not the run's:
-    comma- separated), (open loop) ``not_meaningful`` (JSON: metric -> why it does not rank this setting,
+    comma-separated), (open loop) ``not_meaningful`` (JSON: metric -> why it does not rank this setting,
     :func:`mcs_replay.pareto.not_meaningful`; the value is kept), and ``pareto`` (bool: the setting is on
     this log's and axis's Pareto front of :attr:`pareto_metrics`, by the row's own values)."""
     aggregates: list[dict[str, Any]]
