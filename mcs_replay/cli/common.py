@@ -30,7 +30,8 @@ if TYPE_CHECKING:
 __all__ = ["DEFAULT_CONNECT", "CompareOpt", "ConnectOpt", "FilterOpt", "FrameOpt", "KinematicsOpt", "LogArg",
            "LogsArg", "MeasuredOpt", "NoiseOpt", "PlantOpt", "PlantParamsOpt", "PlotOpt", "ProgressBar",
            "QuietOpt", "SeedOpt", "SetpointModeOpt", "SetpointOpt", "SpawnOpt", "Stages", "StepsOpt",
-           "compare_mode", "console", "err", "fmt", "live_target", "log_options", "preflight", "signal_specs",
+           "compare_mode", "console", "err", "fmt", "live_target", "log_options", "plot_option", "preflight",
+           "signal_specs",
            "step_detection", "take_stdout", "undefined_cell", "with_parameters"]
 
 F = TypeVar("F", bound=Callable[..., Any])
@@ -68,10 +69,26 @@ DEFAULT_CONNECT = "rerun+http://127.0.0.1:9876/proxy"
 """``--connect`` without an address: Rerun's default viewer (io.rerun_writer.DEFAULT_CONNECT, without
 importing it at start-up)."""
 
-PlotOpt = Annotated[Path | None, typer.Option(
-    "--plot", metavar="OUT.png|OUT.svg|OUT.html", show_default="not drawn",
-    help="A picture of the run, for those who do not open a viewer: the setpoints, the measured state and "
-    "every generator or run, against time (matplotlib: pip install 'mcs-replay[plot]').")]
+def plot_option(picture: str) -> Any:
+    """The ``--plot OUT.png|OUT.svg|OUT.html`` option of a command, its help saying what is drawn.
+
+    Parameters
+    ----------
+    picture : str
+        What the picture shows (``the Pareto front ...``).
+
+    Returns
+    -------
+    typing.Annotated
+        The parameter's annotation for typer.
+    """
+    return Annotated[Path | None, typer.Option(
+        "--plot", metavar="OUT.png|OUT.svg|OUT.html", show_default="not drawn",
+        help=f"A picture for those who do not open a viewer: {picture}; axes labelled with units "
+        "(matplotlib: pip install 'mcs-replay[plot]').")]
+
+
+PlotOpt = plot_option("the setpoints, the measured state and every generator or run, against time")
 SpawnOpt = Annotated[bool, typer.Option(
     "--spawn", show_default="off: no viewer started",
     help="Start a Rerun viewer and stream the recording into it (as Rerun's examples' --spawn).")]
@@ -81,8 +98,12 @@ ConnectOpt = Annotated[str | None, typer.Option(
     "rerun+http://127.0.0.1:9876/proxy, the viewer's own).")]
 
 
-def live_target(spawn: bool, connect: str | None) -> str | None:
-    """The viewer to stream into from ``--spawn`` and ``--connect``.
+def live_target(spawn: bool, connect: str | None, rrd: Path | None = None) -> str | None:
+    """The viewer to stream into from ``--spawn`` and ``--connect``; with ``--rrd -``, stdout taken.
+
+    Every command that writes a Rerun recording calls it before any work and hands what it returns to
+    the recording's writer as ``live`` (:func:`mcs_replay.io.rerun_writer.write_recording`, through
+    :func:`~mcs_replay.io.rerun_writer.recording_target`).
 
     Parameters
     ----------
@@ -90,17 +111,34 @@ def live_target(spawn: bool, connect: str | None) -> str | None:
         ``--spawn``.
     connect : str or None
         ``--connect``'s address.
+    rrd : Path, optional
+        ``--rrd``: ``-`` streams the recording to stdout, so the tables go to stderr (:func:`take_stdout`).
+
+    Returns
+    -------
+    str or None
+        ``spawn``, the address to connect to, or None (no viewer).
 
     Raises
     ------
     SpecError
         If both are given.
+    OutputError
+        If ``--rrd -`` is given with one of them (stdout carries one stream).
     """
     if spawn and connect is not None:
         from ..exceptions import SpecError
 
         raise SpecError("give --spawn or --connect, not both")
-    return "spawn" if spawn else connect
+    live = "spawn" if spawn else connect
+    if rrd is not None and str(rrd) == "-":
+        if live is not None:
+            from ..exceptions import OutputError
+
+            raise OutputError("--rrd - streams to stdout: give --spawn/--connect without it, or --rrd FILE",
+                              source="-")
+        take_stdout()
+    return live
 
 
 def err(text: str) -> None:
@@ -152,25 +190,56 @@ def undefined_cell(row: dict, name: str, value: object) -> str:
 
 
 class Stages:
-    """Progress on stderr: a spinner on a terminal, plain lines otherwise, nothing with --quiet."""
+    """Progress on stderr: on a terminal a bar with the stage, its percent done and the time left (a stage
+    whose progress is known: :meth:`measure`) or a pulsing bar (one whose is not); plain lines otherwise;
+    nothing with --quiet.
 
-    def __init__(self, quiet: bool) -> None:
+    Parameters
+    ----------
+    quiet : bool
+        Show nothing.
+    console : rich.console.Console, optional
+        Where to draw (tests: ``Console(force_terminal=True, file=StringIO())``); default stderr's, when
+        stderr is a terminal.
+    """
+
+    POLL_S = 0.2
+    """How often a measured stage's fraction is asked, s."""
+
+    def __init__(self, quiet: bool, console: Any = None) -> None:
+        import threading
+
         self.quiet = quiet
-        self._live: Any = None  # a rich Status or Progress while one is shown
-        if not quiet and sys.stderr.isatty():
-            self._live = self._make_live()
+        self._live: Any = None  # a rich Progress while one is shown
+        self._task: Any = None
+        self._fraction: Callable[[], float | None] | None = None
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._poller: Any = None
+        if not quiet and (console is not None or sys.stderr.isatty()):
+            self._live = self._make_live(console)
             self._live.start()
 
-    def _make_live(self) -> Any:
+    def _make_live(self, console: Any = None) -> Any:
         from rich.console import Console
-        from rich.text import Text
+        from rich.progress import (
+            BarColumn,
+            Progress,
+            TaskProgressColumn,
+            TextColumn,
+            TimeElapsedColumn,
+            TimeRemainingColumn,
+        )
 
-        return Console(stderr=True, markup=False, highlight=False).status(Text("starting"))
+        live = Progress(TextColumn("{task.description}", markup=False), BarColumn(), TaskProgressColumn(),
+                        TextColumn("left"), TimeRemainingColumn(), TimeElapsedColumn(),
+                        console=console or Console(stderr=True, markup=False, highlight=False),
+                        transient=True)
+        self._task = live.add_task("starting", total=None)
+        return live
 
-    def _show(self, msg: str) -> None:
-        from rich.text import Text
-
-        self._live.update(Text(msg))  # a str would be read as markup: "reading Roll [rad].csv"
+    def _show(self, msg: str, measured: bool = False) -> None:
+        self._live.reset(self._task, description=msg, total=1.0 if measured else None, completed=0)
 
     def stage(self, msg: str) -> None:
         """Show that a stage starts.
@@ -182,10 +251,54 @@ class Stages:
         """
         if self.quiet:
             return
+        with self._lock:
+            self._fraction = None
         if self._live is not None:
             self._show(msg)
         else:
             err(f"mcs-replay: {msg}")
+
+    def measure(self, msg: str, fraction: Callable[[], float | None]) -> None:
+        """Show that a stage starts whose progress ``fraction()`` tells (0 to 1; None: not known yet), asked
+        a few times a second from a thread of its own; the bar shows the percent done and the time left.
+
+        Parameters
+        ----------
+        msg : str
+            The stage ("reading X").
+        fraction : callable
+            How far the stage is.
+        """
+        if self.quiet:
+            return
+        if self._live is None:
+            err(f"mcs-replay: {msg}")
+            return
+        with self._lock:
+            self._fraction = fraction
+            self._show(msg, measured=True)
+        if self._poller is None:
+            import threading
+
+            self._poller = threading.Thread(target=self._poll_loop, name="mcs-replay-progress", daemon=True)
+            self._poller.start()
+
+    def poll(self) -> None:
+        """Ask the measured stage how far it is and move the bar (the thread does it by itself)."""
+        with self._lock:
+            fraction = self._fraction
+            if fraction is None or self._live is None:
+                return
+            try:
+                f = fraction()
+            except Exception:  # a progress display must never stop the work
+                f = None
+            if f is not None and self._fraction is fraction:
+                self._live.update(self._task, completed=f)
+
+    def _poll_loop(self) -> None:
+        while not self._stop.wait(self.POLL_S):
+            self.poll()
 
     def info(self, msg: str) -> None:
         """Tell the user a fact, on its own line.
@@ -203,7 +316,11 @@ class Stages:
             err(f"mcs-replay: {msg}")
 
     def close(self) -> None:
-        """Stop the spinner (or bar)."""
+        """Stop the bar."""
+        self._stop.set()
+        if self._poller is not None:
+            self._poller.join()
+            self._poller = None
         if self._live is not None:
             self._live.stop()
             self._live = None
@@ -219,18 +336,31 @@ class ProgressBar(Stages):
         self._done = 0
         super().__init__(quiet)
 
-    def _make_live(self) -> Any:
+    def _make_live(self, console: Any = None) -> Any:
         from rich.console import Console
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
         live = Progress(TextColumn("{task.description}", markup=False), BarColumn(), MofNCompleteColumn(),
                         TextColumn(self.unit, markup=False), TimeElapsedColumn(),
-                        console=Console(stderr=True, markup=False, highlight=False), transient=True)
+                        console=console or Console(stderr=True, markup=False, highlight=False),
+                        transient=True)
         self._task = live.add_task("starting", total=None)
         return live
 
-    def _show(self, msg: str) -> None:
+    def _show(self, msg: str, measured: bool = False) -> None:
         self._live.update(self._task, description=msg)
+
+    def measure(self, msg: str, fraction: Callable[[], float | None]) -> None:
+        """As :meth:`stage`: the bar counts items.
+
+        Parameters
+        ----------
+        msg : str
+            The stage.
+        fraction : callable
+            Not asked.
+        """
+        self.stage(msg)
 
     def start(self, total: int) -> None:
         """Set the bar's length.
@@ -485,7 +615,8 @@ def preflight(logs: Sequence[Path], outputs: Sequence[tuple[str, Path | None, tu
     logs : sequence of Path
         The inputs.
     outputs : sequence of (str, Path or None, tuple of str)
-        Each output as (its flag, its path or None if not asked for, the suffixes it may end in).
+        Each output as (its flag, its path or None if not asked for, the suffixes it may end in); a path
+        ``-`` (``--rrd -``: stdout) is no file and not checked.
     read : ReadOptions
         How the logs are read.
     window : Window
@@ -512,6 +643,8 @@ def preflight(logs: Sequence[Path], outputs: Sequence[tuple[str, Path | None, tu
     from ..io.probe import probe_log
     from ..jobs.preflight import check_job_size
 
+    outputs = [(flag, None if p is not None and str(p) == "-" else p, suffixes)  # --rrd -: stdout, no file
+               for flag, p, suffixes in outputs]
     check_outputs([OutputPath(p, flag, suffixes) for flag, p, suffixes in outputs], logs)
     paths = [p for _, p, _ in outputs if p is not None]
     rate = window.rate_hz if window.rate_hz is not None else plant_rate_hz

@@ -12,6 +12,7 @@ from ..jobs.preflight import DEFAULT_LIMITS, JobLimits
 from ..ticks import Window
 from .common import (
     CompareOpt,
+    ConnectOpt,
     FrameOpt,
     KinematicsOpt,
     LogsArg,
@@ -22,10 +23,13 @@ from .common import (
     SeedOpt,
     SetpointModeOpt,
     SetpointOpt,
+    SpawnOpt,
     StepsOpt,
     compare_mode,
     console,
     fmt,
+    live_target,
+    plot_option,
     preflight,
     signal_specs,
     step_detection,
@@ -37,6 +41,9 @@ __all__ = ["sweep"]
 _TOP = 10
 _FRONT_ROWS = 20
 """The most front settings listed in the terminal (evenly along the front, both ends included)."""
+
+_PlotOpt = plot_option("the Pareto front of lag against smoothness (the --pareto metrics), every setting a "
+                       "point, one panel per axis")
 
 
 @log_command()
@@ -86,7 +93,14 @@ def sweep(
     cluster: Annotated[str | None, typer.Option(
         "--cluster", metavar="tcp://HOST:PORT", show_default="local processes",
         help="Run on the workers of this Dask scheduler instead of "
-        "local processes (pip install 'mcs-replay[cluster]'); the logs' signals are sent to them.")] = None,
+        "local processes (pip install 'mcs-replay[cluster]'), or local[:N] for a cluster of N local workers; "
+        "the workers read the logs themselves: paths they share, or http(s):// and s3:// URLs.")] = None,
+    resume: Annotated[Path | None, typer.Option(
+        "--resume", metavar="DIR", show_default="not kept",
+        help="Keep every finished log × setting result in DIR (a Parquet dataset keyed by the log's content "
+        "hash and the setting) as it arrives, and compute only what is not there yet. Without it the results "
+        "stream into TABLE.results beside the table while the sweep runs, left there if it is interrupted "
+        "(resume with --resume TABLE.results).")] = None,
     keep_going: Annotated[bool, typer.Option(
         "--keep-going", show_default="off", help="Skip a log that fails (each listed with why at the end) "
         "instead of stopping at the first.")] = False,
@@ -101,11 +115,10 @@ def sweep(
         "--rrd", show_default="not written",
         help="A Rerun recording: the Pareto front (a scatter of every setting, the front highlighted), each "
         "metric against each swept parameter, and the responses of the best settings and of the paper's "
-        "default.")] = None,
-    plot: Annotated[Path | None, typer.Option(
-        "--plot", metavar="FILE.png", show_default="not written",
-        help="A PNG of the Pareto front, one panel per axis (needs matplotlib: pip install "
-        "'mcs-replay[plot]').")] = None,
+        "default; - streams it to stdout (| rerun -).")] = None,
+    spawn: SpawnOpt = False,
+    connect: ConnectOpt = None,
+    plot: _PlotOpt = None,
     limits: JobLimits = DEFAULT_LIMITS,
     quiet: Annotated[bool, typer.Option(
         "--quiet", "-q", help="No progress on stderr (there is a progress bar when stderr is a terminal, "
@@ -116,13 +129,17 @@ def sweep(
     Example: mcs-replay sweep samples/helicopter_telemetry.csv -s setpoint -m angle -f mcs:ratio=0.01:0.5:50
     """
     from ..frames import parse_frame
+    from ..io.plot_writer import PLOT_SUFFIXES
+    from ..io.remote import as_location, is_url
     from ..jobs.sweep import SweepJob, parse_pareto, run_sweep_job
     from ..sim import parse_noise
 
+    logs = [as_location(p) for p in logs]  # type: ignore[misc]  # a URL stays a URL
     n_settings = _grid_size(grids)
-    preflight(list(logs), [("--table", table, (".csv", ".parquet")),
+    live = live_target(spawn, connect, rrd)
+    preflight([p for p in logs if not is_url(p)], [("--table", table, (".csv", ".parquet")),
                            ("--summary", summary, (".csv", ".parquet")),
-                           ("--rrd", rrd, (".rrd",)), ("--plot", plot, (".png",))],
+                           ("--rrd", rrd, (".rrd",)), ("--plot", plot, PLOT_SUFFIXES)],
               read=read, window=window, limits=limits, signals=len(setpoint or []) or 1,
               generators=n_settings, runs=n_settings if plant is not None else 0)
     job = SweepJob(
@@ -131,8 +148,8 @@ def sweep(
         gains=gains, compare=compare_mode(compare),
         noise=parse_noise(noise, seed), plant_params=plant_params, read=read, window=window, metric=metric,
         pareto=parse_pareto(pareto, plant is not None) if pareto else None,
-        jobs=jobs, cluster=cluster, keep_going=keep_going, table=table, summary=summary, rrd=rrd, plot=plot,
-        step_detection=step_detection(steps),
+        jobs=jobs, cluster=cluster, keep_going=keep_going, resume=resume, table=table, summary=summary,
+        rrd=rrd, plot=plot, live=live, step_detection=step_detection(steps),
         per_log=per_log_options(signal_specs(setpoint), read))
     bar = ProgressBar(quiet, unit="log × setting")
     try:

@@ -17,7 +17,7 @@ from ..pipeline import PipelineResult, run_filters
 from ..signals import SignalSpec
 from ..spec import FilterSpec
 from .preflight import DEFAULT_LIMITS, JobLimits
-from .progress import NullProgress, Progress
+from .progress import NullProgress, Progress, UnitCounter, measured_stage
 from .sampling import Sampling, sample_log
 
 __all__ = ["FilterJob", "FilterReport", "run_filter_job"]
@@ -65,21 +65,19 @@ class FilterReport:
 
 def _check_outputs(job: FilterJob) -> None:
     from ..io.atomic import OutputPath, check_outputs
+    from ..io.plot_writer import PLOT_SUFFIXES
+    from ..io.rerun_writer import recording_file
 
     check_outputs([OutputPath(job.out, "-o", (".mcap", ".csv")),
-                   OutputPath(_file(job.rrd), "--rrd", (".rrd",), "the Rerun recording"),
-                   OutputPath(job.plot, "--plot", (".png", ".svg", ".html"), "the plot")], [job.log])
-
-
-def _file(rrd: Path | None) -> Path | None:
-    """``--rrd``'s file; None for none or ``-`` (stdout)."""
-    return None if rrd is None or str(rrd) == "-" else rrd
+                   OutputPath(recording_file(job.rrd), "--rrd", (".rrd",), "the Rerun recording"),
+                   OutputPath(job.plot, "--plot", PLOT_SUFFIXES, "the plot")], [job.log])
 
 
 def _check_size(job: FilterJob, probe: object, progress: Progress) -> None:
+    from ..io.rerun_writer import recording_file
     from .preflight import check_job_size
 
-    outputs = [p for p in (job.out, _file(job.rrd)) if p is not None]
+    outputs = [p for p in (job.out, recording_file(job.rrd)) if p is not None]
     try:
         size = job.log.stat().st_size if job.log.is_file() else 0
     except OSError:
@@ -110,6 +108,7 @@ def run_filter_job(job: FilterJob, *, command_line: Sequence[str] = (),
     from .._hooks import at_stage
     from ..io.probe import probe_log, probe_signals
     from ..io.readers import read_signals
+    from ..io.watch import watch_reading
 
     progress = progress or NullProgress()
     say = progress.stage
@@ -118,17 +117,19 @@ def run_filter_job(job: FilterJob, *, command_line: Sequence[str] = (),
     if probe is not None:
         _check_size(job, probe, progress)
     at_stage("read")
-    say(f"reading {job.log}")
-    signals = read_signals(job.log, [*job.setpoints, *job.measured], job.read)
+    with watch_reading() as watch:  # how far the reading is: the percent done and the time left on a terminal
+        measured_stage(progress, f"reading {job.log}", watch.fraction)
+        signals = read_signals(job.log, [*job.setpoints, *job.measured], job.read)
     if probe is None:  # ULog, bags, an MCAP without summary: estimated from what was read, before the work
         _check_size(job, probe_signals(signals, len(job.setpoints)), progress)
     sampled = sample_log(job.log, job.setpoints, job.measured, read=job.read, window=job.window, min_ticks=1,
                          signals=signals)
     log = sampled.log
     at_stage("work")
-    say("filtering")
+    counter = UnitCounter()
+    measured_stage(progress, "filtering", counter.fraction)
     try:
-        result = run_filters(sampled, job.filters)
+        result = run_filters(sampled, job.filters, done=counter)
     except InputError as e:
         raise e.at(source=str(job.log)) from None
     for note in log.notes:
@@ -139,27 +140,23 @@ def run_filter_job(job: FilterJob, *, command_line: Sequence[str] = (),
     written: list[Path] = []
     with output_set() as outputs:  # every output complete, then renamed together (or none)
         if job.out is not None:
-            say(f"writing {job.out}")
-            with outputs.file(job.out) as tmp:
+            with outputs.file(job.out) as tmp, watch_reading() as watch:  # an MCAP input is read again
+                measured_stage(progress, f"writing {job.out}", watch.fraction)
                 _write_out(job, log, result, command_line, tmp)
                 at_stage("write")
             written.append(job.out)
         if job.rrd is not None or job.live is not None:
             say(f"writing {job.rrd or 'to the viewer'}")
             from ..io.recovery import RECORD_NAME, recovery_record
-            from ..io.rerun_writer import write_rrd
+            from ..io.rerun_writer import recording_file, recording_target, write_rrd
 
             record = recovery_record(log)
-            rrd_args = {"recording_name": job.log.name, "live": job.live,
-                        "properties": {RECORD_NAME: record} if record else None}
-            rrd_file = _file(job.rrd)
-            if rrd_file is None:  # stdout or a viewer only: streamed, no file to rename
-                write_rrd(job.rrd, result, **rrd_args)  # type: ignore[arg-type]
-            else:
-                with outputs.file(rrd_file) as tmp:
-                    write_rrd(tmp, result, **rrd_args)  # type: ignore[arg-type]
-                    at_stage("write")
-                written.append(rrd_file)
+            with recording_target(job.rrd) as target:  # a file of the set, stdout, or a viewer only
+                write_rrd(target, result, recording_name=job.log.name, live=job.live,
+                          properties={RECORD_NAME: record} if record else None)
+                at_stage("write")
+            if recording_file(job.rrd) is not None:
+                written.append(job.rrd)  # type: ignore[arg-type]
         if job.plot is not None:
             say(f"drawing {job.plot}")
             from ..io.plot_writer import write_plot

@@ -23,7 +23,7 @@ from ..signals import SignalSpec
 from ..sim import CompareMode, Noise, Run, SimBatch
 from ..ticks import window_columns
 from .preflight import DEFAULT_LIMITS, JobLimits
-from .progress import NullProgress, Progress
+from .progress import NullProgress, Progress, measured_stage
 from .sampling import Sampling, sample_log
 
 __all__ = ["ReplayJob", "ReplayReport", "batch_in_frame", "model_fields", "run_replay_job", "window_columns"]
@@ -142,8 +142,11 @@ def run_replay_job(job: ReplayJob, *, command_line: Sequence[str] = (),
     if probe is not None:
         _check_size(job, probe, rate_hz, len(axes), len(runs))
     at_stage("read")
-    progress.stage(f"reading {job.log}")
-    signals = read_signals(job.log, [*job.setpoints, *job.measured], job.read)
+    from ..io.watch import watch_reading
+
+    with watch_reading() as watch:  # how far the reading is: the percent done and the time left on a terminal
+        measured_stage(progress, f"reading {job.log}", watch.fraction)
+        signals = read_signals(job.log, [*job.setpoints, *job.measured], job.read)
     if plant.px4_flight and job.window.start_s is None and job.window.end_s is None:
         job = _flight_window(job, signals, progress)
     if probe is None:  # ULog, bags, an MCAP without summary: estimated from what was read, before the work
@@ -188,16 +191,18 @@ def run_replay_job(job: ReplayJob, *, command_line: Sequence[str] = (),
             at_stage("write")
             written.append(job.table)
         if job.rrd is not None or job.live is not None:
+            from ..io.rerun_writer import recording_file
+
             progress.stage(f"writing {job.rrd or 'to the viewer'}")
-            rrd_file = _file(job.rrd)
             _write_rrd(job.rrd, plant, batch, named, frame, job.log.name,
                        properties={RECORD_NAME: record} if record else None, live=job.live)
             at_stage("write")
-            if rrd_file is not None:
-                written.append(rrd_file)
+            if recording_file(job.rrd) is not None:
+                written.append(job.rrd)
         if job.out is not None:
-            progress.stage(f"writing {job.out}")
-            _write_mcap(job, sampled, plant, runs, batch, rows, command_line, model, frame_reason)
+            with watch_reading() as watch:  # an MCAP input is read again, its records passed through
+                measured_stage(progress, f"writing {job.out}", watch.fraction)
+                _write_mcap(job, sampled, plant, runs, batch, rows, command_line, model, frame_reason)
             at_stage("write")
             written.append(job.out)
         if job.plot is not None:
@@ -283,16 +288,13 @@ def _write_mcap(job: ReplayJob, sampled: Any, plant: Any, runs: Sequence[Run], b
 
 def _check_outputs(job: ReplayJob) -> None:
     from ..io.atomic import OutputPath, check_outputs
+    from ..io.plot_writer import PLOT_SUFFIXES
+    from ..io.rerun_writer import recording_file
 
     check_outputs([OutputPath(job.table, "--table", (".csv",), "the metrics table"),
-                   OutputPath(_file(job.rrd), "--rrd", (".rrd",), "the Rerun recording"),
+                   OutputPath(recording_file(job.rrd), "--rrd", (".rrd",), "the Rerun recording"),
                    OutputPath(job.out, "-o", (".mcap",), "the augmented log"),
-                   OutputPath(job.plot, "--plot", (".png", ".svg", ".html"), "the plot")], [job.log])
-
-
-def _file(rrd: Path | None) -> Path | None:
-    """``--rrd``'s file; None for none or ``-`` (stdout)."""
-    return None if rrd is None or str(rrd) == "-" else rrd
+                   OutputPath(job.plot, "--plot", PLOT_SUFFIXES, "the plot")], [job.log])
 
 
 def _px4_streams(job: ReplayJob, axes: Sequence[str], progress: Progress) -> ReplayJob:
@@ -341,6 +343,7 @@ def _flight_window(job: ReplayJob, signals: Any, progress: Progress) -> ReplayJo
 
 
 def _check_size(job: ReplayJob, probe: Any, rate_hz: float, axes: int, runs: int) -> None:
+    from ..io.rerun_writer import recording_file
     from .preflight import check_job_size
 
     try:
@@ -348,7 +351,8 @@ def _check_size(job: ReplayJob, probe: Any, rate_hz: float, axes: int, runs: int
     except OSError:
         size = 0
     check_job_size(probe, rate_hz=rate_hz, start_s=job.window.start_s, end_s=job.window.end_s, signals=axes,
-                   generators=runs, runs=runs, outputs=[p for p in (job.table, _file(job.rrd), job.out) if p],
+                   generators=runs, runs=runs,
+                   outputs=[p for p in (job.table, recording_file(job.rrd), job.out) if p],
                    input_bytes=size, limits=job.limits, source=str(job.log))
 
 
@@ -372,8 +376,15 @@ _RUN_COLORS = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (14
 def _write_rrd(path: Path | None, plant: Any, batch: SimBatch, named: dict, frame: Frame | None, name: str,
                properties: dict[str, Any] | None = None, live: str | None = None) -> None:
     """The plots in the log's frame (beside the recorded signals); the 3-D view in the model's (z up)."""
-    from ..io.atomic import atomic_output
-    from ..io.rerun_writer import Body3D, Panel, PanelGroup, Series, is_relative_clock, write_recording
+    from ..io.rerun_writer import (
+        Body3D,
+        Panel,
+        PanelGroup,
+        Series,
+        is_relative_clock,
+        recording_target,
+        write_recording,
+    )
 
     model_batch, batch = batch, batch_in_frame(batch, frame)
     in_frame = f", {frame.value} frame" if frame is not None else ""
@@ -422,12 +433,8 @@ def _write_rrd(path: Path | None, plant: Any, batch: SimBatch, named: dict, fram
         groups.insert(len(groups) if rate_mode else 0, view)
     kw = {"bodies": bodies, "recording_name": f"replay {name} ({batch.mode.value} mode{in_frame})",
           "properties": properties, "duration": is_relative_clock(int(t[0]) if len(t) else 0), "live": live}
-    file = _file(path)
-    if file is None:  # stdout or a viewer only: streamed, no file to rename
-        write_recording(path, series, groups, **kw)
-        return
-    with atomic_output(file) as tmp:
-        write_recording(tmp, series, groups, **kw)
+    with recording_target(path) as target:  # a file of the output set, stdout, or a viewer only
+        write_recording(target, series, groups, **kw)
 
 
 def _write_plot(path: Path, plant: Any, batch: SimBatch, named: dict, frame: Frame | None,
