@@ -34,7 +34,7 @@ from .common import (
     signal_specs,
     step_detection,
 )
-from .config import log_command
+from .config import log_command, per_log_options
 
 __all__ = ["sweep"]
 
@@ -164,7 +164,7 @@ def sweep(
         pareto=parse_pareto(pareto, plant is not None) if pareto else None,
         jobs=jobs, cluster=cluster, keep_going=keep_going, resume=resume, table=table, summary=summary,
         rrd=rrd, plot=plot, live=live, step_detection=step_detection(steps), baseline=baseline,
-        overlays=show_settings, overlay_logs=show_logs)
+        overlays=show_settings, overlay_logs=show_logs, per_log=per_log_options(signal_specs(setpoint), read))
     bar = ProgressBar(quiet, unit="log × setting")
     try:
         report = run_sweep_job(job, bar)

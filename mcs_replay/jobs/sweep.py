@@ -77,7 +77,7 @@ from ..metrics import DEFAULT_DETECTION, METRICS, Metric, StepDetection, scored_
 from ..signals import SignalSpec
 from ..sim import CompareMode, Noise, Run
 from .progress import NullProgress, Progress
-from .sampling import SampledLog, Sampling, sample_log
+from .sampling import SampledLog, Sampling, for_log, sample_log
 from .sweep_grid import (
     GridSpec,
     Setting,
@@ -86,6 +86,7 @@ from .sweep_grid import (
     parse_gains,
     parse_grid_spec,
     parse_run_grid_spec,
+    per_tick_settings,
 )
 
 __all__ = [
@@ -293,14 +294,15 @@ class SweepReport:
     """Whether the settings drove a plant."""
     rows: list[dict[str, Any]]
     """One per log × setting × axis: ``log``, ``setting``, ``filter``, ``axis``, every parameter as its own
-    column, ``rate_hz``, ``n_ticks``, closed loop also ``mode``, ``setpoint_mode``, ``kinematics``,
-    ``frame`` (the log's, :mod:`mcs_replay.frames`), ``gains`` (every gain used, JSON) and
-    ``gains_given`` (the keys set by the grid or ``--gains``; the others are the paper's for the filter),
-    then the metrics, then (closed loop) ``undefined`` (JSON: metric -> why it is NaN) and
-    ``not_applicable`` (the NaN metrics that are the setpoint's or the plant's, not the run's: comma-
-    separated), (open loop) ``not_meaningful`` (JSON: metric -> why it does not rank this setting,
-    :func:`mcs_replay.pareto.not_meaningful`; the value is kept), and ``pareto`` (bool: the setting is
-    on this log's and axis's Pareto front of :attr:`pareto_metrics`, by the row's own values)."""
+    column, ``rate_hz``, ``h0_s`` (the log's tick period), ``selectors`` (with alternatives or per-log
+    selectors: JSON, signal -> the selector read on the log), ``n_ticks``, closed loop also ``mode``,
+    ``setpoint_mode``, ``kinematics``, ``frame`` (the log's, :mod:`mcs_replay.frames`), ``gains`` (every
+    gain used, JSON) and ``gains_given`` (the keys set by the grid or ``--gains``; the others are the
+    paper's for the filter), then the metrics, then (closed loop) ``undefined`` (JSON: metric -> why it is
+    NaN) and ``not_applicable`` (the NaN metrics that are the setpoint's or the plant's, not the run's:
+    comma-separated), (open loop) ``not_meaningful`` (JSON: metric -> why it does not rank this setting,
+    :func:`mcs_replay.pareto.not_meaningful`; the value is kept), and ``pareto`` (bool: the setting is on
+    this log's and axis's Pareto front of :attr:`pareto_metrics`, by the row's own values)."""
     aggregates: list[dict[str, Any]]
     """One per setting × axis: ``setting``, ``filter``, ``axis``, parameters, ``gains``, ``n_logs``,
     ``<metric>_mean``, ``_median``, ``_worst`` per metric (module docstring), ``undefined`` (JSON:
@@ -330,8 +332,8 @@ class SweepReport:
     """Per axis: ``axis``, ``n_settings``, ``n_front``, ``left_out`` (settings never on the front: a mean
     NaN or infinite, or a metric not meaningful for them) and ``why`` (one line, ``""`` if none)."""
     logs: list[dict[str, Any]]
-    """Per log: ``log``, ``rate_hz``, ``rate_reason``, ``n_ticks``, ``frame`` and ``frame_reason`` (closed
-    loop; ``""`` open loop or for a plant without a frame)."""
+    """Per log: ``log``, ``rate_hz``, ``h0_s``, ``rate_reason``, ``n_ticks``, ``frame`` and ``frame_reason``
+    (closed loop; ``""`` open loop or for a plant without a frame)."""
     written: list[Path]
     """The files written."""
     skipped: list[tuple[str, str]] = field(default_factory=list)
@@ -343,6 +345,10 @@ class SweepReport:
     ``log``, ``axis``, ``why`` (:func:`mcs_replay.metrics.quiet_setpoint`)."""
     duplicates: list[tuple[str, str]] = field(default_factory=list)
     """The logs given twice: (a later path, the first path with the same content); each is warned of."""
+    not_aggregated: dict[str, str] = field(default_factory=dict)
+    """The settings left out of :attr:`aggregates` (and so of every ranking) because the logs differ in
+    tick rate and the setting is given per tick: label -> why
+    (:func:`~mcs_replay.jobs.sweep_grid.per_tick_settings`). Their rows are in :attr:`rows`."""
 
 
 # --------------------------------------------------------------------------------------------------
@@ -375,6 +381,7 @@ def _sample(job: SweepJob, log: Path | str, plant: Any, data: Any = None, *, par
     ``log`` may be a URL (read through a local copy, :func:`mcs_replay.io.remote.local_copy`)."""
     from ..io.remote import as_location, local_copy
 
+    job = for_log(job, log)
     log = as_location(log)
     with local_copy(log) as local:
         sampled = sample_log(local, job.setpoints, job.measured, read=job.read, window=job.window,
@@ -384,7 +391,7 @@ def _sample(job: SweepJob, log: Path | str, plant: Any, data: Any = None, *, par
     if plant is None:
         return sampled, None, ""
     frame, reason = resolve_frame(job.frame, plant.frame_axes(job.setpoint_mode), sampled.log.format.value,
-                                  [s.selector for s in (*job.setpoints, *job.measured)], plant.name)
+                                  sampled.log.selectors(), plant.name)
     if frame is not None and to_model_frame:
         sampled = replace(sampled, setpoints=to_model(sampled.setpoints, frame),
                           measured=to_model(sampled.measured, frame))
@@ -535,7 +542,8 @@ def sweep_log(task: _Task, signals: Any = None) -> tuple[list[dict[str, Any]], d
             rows = (_closed_loop_rows(task, plant, sampled, frame) if plant is not None
                     else _open_loop_rows(task, sampled))
     notes = [str(w.message) for w in caught if issubclass(w.category, McsReplayWarning)]
-    info = {"log": str(task.log), "rate_hz": sampled.rate.rate_hz, "rate_reason": sampled.rate.reason,
+    info = {"log": str(task.log), "rate_hz": sampled.rate.rate_hz, "h0_s": h0,
+            "rate_reason": sampled.rate.reason,
             "n_ticks": len(sampled.grid), "frame": frame.value if frame is not None else "",
             "frame_reason": frame_reason}
     return rows, info, notes
@@ -600,6 +608,20 @@ def _sample_interval(sampled: SampledLog, axis: str) -> float:
     return float(np.median(np.diff(t))) / 1e9 if t.size > 1 else 0.0
 
 
+def _log_columns(job: SweepJob, sampled: SampledLog) -> dict[str, Any]:
+    """The log's own columns of its rows: ``h0_s`` (its tick period) and, when a signal had alternatives
+    (``A|B``), ``selectors`` (JSON: signal -> the selector read on this log; ``NAME/measured`` for the
+    measured states)."""
+    cols: dict[str, Any] = {"h0_s": sampled.grid.h0}
+    specs = [*job.setpoints, *job.measured]
+    if any(sp.alternatives for sp in specs) or job.per_log:
+        n_sp = len(job.setpoints)
+        pairs = enumerate(zip(sampled.log.signals, sampled.log.specs, strict=True))
+        cols["selectors"] = json.dumps({(sig.name if i < n_sp else f"{sig.name}/measured"): used.selector
+                                        for i, (sig, used) in pairs}, ensure_ascii=False)
+    return cols
+
+
 def _open_loop_rows(task: _Task, sampled: SampledLog) -> list[dict[str, Any]]:
     from ..filters import get_filter
     from ..metrics import quiet_setpoint, reference_derivative
@@ -620,6 +642,7 @@ def _open_loop_rows(task: _Task, sampled: SampledLog) -> list[dict[str, Any]]:
         for axis, metrics in per_axis.items():
             rows.append({"log": str(task.log), "setting": s.label, "filter": s.filter.name, "axis": axis,
                          **_param_columns(s, None), "rate_hz": sampled.rate.rate_hz,
+                         **_log_columns(for_log(task.job, task.log), sampled),
                          "n_ticks": len(sampled.grid), **window,
                          **metrics[i], "quiet": quiet[axis], "not_meaningful": excluded})
     return rows
@@ -667,7 +690,8 @@ def _closed_loop_rows(task: _Task, plant: Any, sampled: SampledLog,
                                     command_limits=plant.command_limits, saturated=sig.get("saturated"),
                                     steps=steps[axis])
             rows.append({"log": str(task.log), "setting": s.label, "filter": s.filter.name, "axis": axis,
-                         **_param_columns(s, run), "rate_hz": sampled.rate.rate_hz, "n_ticks": len(grid),
+                         **_param_columns(s, run), "rate_hz": sampled.rate.rate_hz,
+                         **_log_columns(for_log(task.job, task.log), sampled), "n_ticks": len(grid),
                          **window, "mode": batch.mode.value, **model, "gains": gains,
                          "gains_given": ",".join(run.gains),
                          **{k: m[k] for k in names},
@@ -782,8 +806,8 @@ def aggregate_rows(rows: Sequence[dict[str, Any]], metrics: Sequence[Metric],
     for mine in members:
         first = mine[0]
         agg = {k: v for k, v in first.items() if k not in names
-               and k not in ("log", "n_ticks", "rate_hz", "undefined", "not_applicable", "not_meaningful",
-                             "pareto", "quiet", "duration_s")
+               and k not in ("log", "n_ticks", "rate_hz", "h0_s", "selectors", "undefined", "not_applicable",
+                             "not_meaningful", "pareto", "quiet", "duration_s")
                and k not in _WINDOW_COLUMNS}
         n_quiet = sum(1 for r in mine if _quiet(r))
         agg["n_logs"] = len(mine) - n_quiet
@@ -1252,6 +1276,31 @@ def _evaluate(tasks: Sequence[tuple[_Task]], covers: Sequence[Sequence[int]], ex
     return merged
 
 
+def _per_tick(settings: Sequence[Setting], plant: Any, rates: Sequence[float]) -> dict[str, str]:
+    """The settings that are a different filter on the logs' different rates (label -> why)."""
+    if len(set(rates)) < 2:
+        return {}
+    specs = [(s.label, s.filter) for s in settings] if plant is None else \
+        [(s.label, r.filter) for s, r in zip(settings, _runs(plant, settings, {}), strict=True)]
+    return per_tick_settings(specs, rates)
+
+
+def _tell_rates(progress: Progress, logs: Sequence[dict[str, Any]], not_aggregated: dict[str, str]) -> None:
+    """Say each log's tick rate when they differ, and which settings are not aggregated for it."""
+    if len({i["rate_hz"] for i in logs}) < 2:
+        return
+    listed = ", ".join(f"{Path(i['log']).name} {i['rate_hz']:g} Hz (h0 = {i['h0_s'] * 1e3:.4g} ms)"
+                       for i in logs[:8]) + (f" and {len(logs) - 8} more" if len(logs) > 8 else "")
+    progress.info(f"the logs' tick rates differ: {listed}; a setting given in seconds is the same filter on "
+                  "each, its metrics still depend on the rate (give --rate to compare at one rate)")
+    if not_aggregated:
+        labels = list(not_aggregated)
+        shown = ", ".join(labels[:4]) + (f" and {len(labels) - 4} more" if len(labels) > 4 else "")
+        warnings.warn(McsReplayWarning(  # a warning: -q leaves it on the terminal
+            f"not aggregated over the logs ({len(labels)} setting{'s' if len(labels) > 1 else ''}, their "
+            f"rows are in the table): {shown}: {not_aggregated[labels[0]]}"), stacklevel=3)
+
+
 def _fingerprint(job: SweepJob, gains: dict[str, float], params: Any) -> str:
     """Everything of the job but its logs that changes a setting's numbers, as text (the results keys).
 
@@ -1424,13 +1473,9 @@ def run_sweep_job(job: SweepJob, progress: Progress | None = None) -> SweepRepor
         _emit(notes, seen)
         rows.extend(r)
         logs.append(info)
-    if not closed:
-        rates = {i["rate_hz"] for i in logs}
-        if len(rates) > 1:
-            listed = ", ".join(f"{r:g}" for r in sorted(rates))
-            progress.info(f"the logs have different tick rates ({listed} Hz): their metrics depend on it; "
-                          "give --rate to compare at one rate")
-    aggregates = aggregate_rows(rows, metrics, baseline)
+    not_aggregated = _per_tick(settings, plant, [i["rate_hz"] for i in logs])
+    _tell_rates(progress, logs, not_aggregated)
+    aggregates = aggregate_rows([r for r in rows if r["setting"] not in not_aggregated], metrics, baseline)
     if closed:
         defaults = plant.default_gains if plant is not None else "paper's"
         text = {s.label: _gains_text({**gains, **s.gains}, s.filter.name, defaults) for s in settings}
@@ -1454,7 +1499,8 @@ def run_sweep_job(job: SweepJob, progress: Progress | None = None) -> SweepRepor
                       for r in rows if _quiet(r)}.values())
         report = SweepReport(settings, metrics, closed, rows, aggregates, best, ranked_by, ranking, excluded,
                              pareto_metrics, front, front_notes, logs, written, skipped, baseline=baseline,
-                             quiet=quiet, duplicates=duplicates)
+                             quiet=quiet, duplicates=duplicates,
+                             not_aggregated=not_aggregated)
         if job.rrd is not None or job.live is not None:
             from ..io.rerun_writer import recording_file
 
@@ -1485,9 +1531,9 @@ def _say_kept(store: Any, folder: Any) -> None:
 
 _ID_COLUMNS = ("log", "setting", "filter", "axis")
 _WINDOW_COLUMNS = ("window_start_s", "window_end_s", "window_start_log_time_ns", "window_end_log_time_ns")
-_META_COLUMNS = (*_WINDOW_COLUMNS, "rate_hz", "n_ticks", "n_logs", "n_quiet", "duration_s", "quiet", "mode",
-                 "setpoint_mode", "kinematics",
-                 "frame", "gains", "gains_given", "undefined", "not_applicable", "not_meaningful", "pareto")
+_META_COLUMNS = (*_WINDOW_COLUMNS, "rate_hz", "h0_s", "selectors", "n_ticks", "n_logs", "n_quiet",
+                 "duration_s", "quiet", "mode", "setpoint_mode", "kinematics", "frame", "gains", "gains_given", "undefined",
+                 "not_applicable", "not_meaningful", "pareto")
 
 
 def _write_table(path: Path, rows: Sequence[dict[str, Any]], metrics: Sequence[Metric]) -> None:
@@ -1691,13 +1737,15 @@ def _write_rrd(job: SweepJob, report: SweepReport, grids: Sequence[GridSpec], pl
                         color = _COLORS[(gi * len(axes) + ai) % len(_COLORS)]
                         idx = np.array([s.index[p] for s in members], dtype=np.int64)
                         # a metric not meaningful for a setting is a gap, as it is out of the ranking
+                        # (a setting not aggregated over logs of different rates is a gap too)
                         name = " ".join(t for t in (glabel, axis if len(axes) > 1 else "") if t) or m.name
                         path = f"{root}/{entity_path(m.name, glabel or 'all', axis)}"
                         # the mean, and over several logs their spread: median, p90 and worst, thinner
                         for stat, width in (("mean", 2.0), *((("median", 1.0), ("p90", 1.0), ("worst", 0.5))
                                                              if n_logs > 1 else ())):
-                            vals = np.array([math.nan if m.name in _excluded(agg[(s.label, axis)])
-                                             else agg[(s.label, axis)][f"{m.name}_{stat}"] for s in members])
+                            vals = np.array([math.nan if (a := agg.get((s.label, axis))) is None
+                                             or m.name in _excluded(a) else a[f"{m.name}_{stat}"]
+                                             for s in members])
                             p_stat = path if stat == "mean" else f"{path}/{stat}"
                             series.append(Series(p_stat, name if stat == "mean" else f"{name} {stat}", idx,
                                                  vals.astype(np.float64), color, width, timeline=timeline))
