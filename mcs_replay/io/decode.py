@@ -28,15 +28,16 @@ from __future__ import annotations
 import contextlib
 import io
 import json
-from collections.abc import Callable, Collection
+import re
+from collections.abc import Callable, Collection, Sequence
 from dataclasses import dataclass
 from enum import StrEnum
 from typing import Any
 
 from .message_path import lookup
 
-__all__ = ["ChannelDecoder", "Decoders", "Encoding", "UndecodableChannel", "cdr_field_reader", "decode_json",
-           "header_stamp_ns", "is_json_constant", "one_line"]
+__all__ = ["ChannelDecoder", "Decoders", "Encoding", "JsonTemplate", "UndecodableChannel", "cdr_field_reader",
+           "decode_json", "header_stamp_ns", "is_json_constant", "json_template", "one_line"]
 
 
 class Encoding(StrEnum):
@@ -98,6 +99,133 @@ def decode_json(data: bytes) -> Any:
     if end != len(text) and text[end:].strip():
         return _DECODER.decode(text)  # raises "Extra data"
     return obj
+
+
+class _Hole:
+    """What a number token decodes to when a template is made: its place among the message's numbers."""
+
+    __slots__ = ("k",)
+
+    def __init__(self, k: int):
+        self.k = k
+
+
+_NUMBER_OR_STRING = re.compile(rb'"(?:[^"\\]|\\.)*"|(-?(?:0|[1-9][0-9]*)(?:\.[0-9]+)?(?:[eE][-+]?[0-9]+)?)',
+                               re.DOTALL)
+
+
+@dataclass(frozen=True, eq=False)
+class JsonTemplate:
+    """A JSON message with its number tokens cut out: any message that is these segments with a number
+    token in each hole decodes (:func:`decode_json`) to the same structure, the numbers read from the holes.
+
+    Made by :func:`json_template`; :meth:`values` reads many messages at once.
+    """
+
+    segments: Any
+    """Shape (total,), uint8: the bytes between the number tokens, concatenated."""
+    seg_offs: Any
+    """Shape (holes + 2,), int64: segment ``h`` is ``segments[seg_offs[h]:seg_offs[h + 1]]``."""
+    holes: Any
+    """Shape (paths,), int64: the hole each selected path reads."""
+
+    def values(self, buf: Any, starts: Any, ends: Any) -> tuple[Any, Any]:
+        """The selected numbers of the messages ``buf[starts[i]:ends[i]]`` that fit the template.
+
+        Each is what the MCAP reader takes from :func:`decode_json`'s value: the
+        float of a fraction or exponent token, the float of an integer token
+        (``-0`` reads as the integer 0, so as ``0.0``).
+
+        Parameters
+        ----------
+        buf : bytes-like
+            The buffer holding the messages.
+        starts, ends : numpy.ndarray
+            Shape (m,), int64: where each message's data starts and ends.
+
+        Returns
+        -------
+        ok : numpy.ndarray
+            Shape (m,), bool: the message fits and every selected number is finite.
+        values : numpy.ndarray
+            Shape (m, paths), float64 (unspecified where not ``ok``).
+        """
+        import numpy as np
+        import pyarrow as pa
+        import pyarrow.compute as pc
+
+        from .mcap_scan import gather_tokens, match_template
+
+        want, col = np.unique(self.holes, return_inverse=True)
+        ok, tok_s, tok_e, integer = match_template(buf, starts, ends, self.segments, self.seg_offs, want)
+        m = ok.shape[0]
+        cols = np.zeros((m, want.shape[0]), dtype=np.float64)
+        for j in range(want.shape[0]):
+            offs, data = gather_tokens(buf, tok_s[:, j], tok_e[:, j], ok)
+            arr = pa.Array.from_buffers(pa.binary(), m, [None, pa.py_buffer(offs), pa.py_buffer(data)])
+            v = pc.cast(arr, pa.float64()).to_numpy(zero_copy_only=False)
+            v = np.where(integer[:, j] & (v == 0), 0.0, v)  # the integer -0 is 0
+            ok &= np.isfinite(v)
+            cols[:, j] = v
+        return ok, cols[:, col.reshape(-1)]
+
+
+def json_template(data: bytes, paths: Sequence[Sequence[str | int]]) -> JsonTemplate | None:
+    """The template of a JSON message whose every selected path leads to a number token, or None.
+
+    Parameters
+    ----------
+    data : bytes
+        A message, as :func:`decode_json` takes it.
+    paths : sequence of sequence of (str or int)
+        Each selected path's accessors (keys and indices), from the message.
+
+    Returns
+    -------
+    JsonTemplate or None
+        None if the message does not decode, or a path does not end at a number token
+        (a boolean, a string, an object, an absent key...): those go the general way.
+    """
+    import numpy as np
+
+    tokens: list[str] = []
+
+    def hole(token: str) -> _Hole:
+        tokens.append(token)
+        return _Hole(len(tokens) - 1)
+
+    decoder = json.JSONDecoder(parse_float=hole, parse_int=hole, parse_constant=_Constant)
+    try:
+        text = data.decode("utf-8")
+        try:
+            obj, end = decoder.scan_once(text, 0)
+        except StopIteration:
+            obj = decoder.decode(text)
+        else:
+            if end != len(text) and text[end:].strip():
+                return None
+    except ValueError:
+        return None
+    holes = []
+    for path in paths:
+        value = obj
+        try:
+            for key in path:
+                value = value[key]
+        except (KeyError, IndexError, TypeError):
+            return None
+        if type(value) is not _Hole:
+            return None
+        holes.append(value.k)
+    spans = [(m.start(1), m.end(1)) for m in _NUMBER_OR_STRING.finditer(data) if m.group(1) is not None]
+    if [data[a:b].decode() for a, b in spans] != tokens:  # pragma: no cover - the scanner's numbers
+        return None
+    cuts = [0, *(x for span in spans for x in span), len(data)]
+    segs = [data[cuts[2 * h]:cuts[2 * h + 1]] for h in range(len(spans) + 1)]
+    offs = np.zeros(len(segs) + 1, dtype=np.int64)
+    np.cumsum([len(s) for s in segs], out=offs[1:])
+    return JsonTemplate(np.frombuffer(b"".join(segs), dtype=np.uint8).copy(), offs,
+                        np.array(holes, dtype=np.int64))
 
 
 def is_json_constant(value: Any) -> bool:

@@ -34,7 +34,7 @@ from .decode import (
     is_json_constant,
     one_line,
 )
-from .mcap_records import MESSAGE_DATA_OFFSET, MSG, Recovery, iter_mcap, paused_gc
+from .mcap_records import MESSAGE_DATA_OFFSET, MSG, MSGS, Recovery, iter_mcap, paused_gc
 from .message_path import (
     Accessor,
     extract,
@@ -57,6 +57,10 @@ _MISSING = object()
 _CDR_INTEGERS = frozenset({"byte", "char", "int8", "uint8", "int16", "uint16", "int32", "uint32", "int64",
                            "uint64"})
 _FAST_CDR = True  # ROS 2 selected fields by a compiled reader (False: every message decoded; for tests)
+_BULK_JSON = True  # JSON messages of a chunk matched to a template and read together (False: one by one)
+_BULK_READ = True  # a chunk's messages framed by a compiled loop and handed over as arrays (False: one by one)
+_TEMPLATES = 4  # templates tried per JSON channel (layouts of its messages: other strings, keys, ...)
+_TEMPLATE_TRIES = 16  # messages a JSON channel may fail to make a template from before it stops trying
 
 
 # ---------------------------------------------------------------------------------------------
@@ -183,6 +187,9 @@ class _Feed:
     quaternions: list[int] = field(default_factory=list)  # where the quaternions' w, x, y, z are
     pending_buf: Any = None  # bulk: the buffer of the messages gathered, and where they are in it
     pending: list[int] = field(default_factory=list)  # lt, start, end, lt, start, end, ...
+    mode: str = ""  # how a batch of its messages is read: "json" (templates), "cdr" (bulk fields), "" one by one
+    templates: list[Any] = field(default_factory=list)  # JSON: decode.JsonTemplate of its messages' layouts
+    template_misses: int = 0  # JSON: messages no template could be made from
 
     def __post_init__(self) -> None:
         self.typed = self.decoder.typed
@@ -268,9 +275,25 @@ def read_mcap_signals(path: Path, specs: Sequence[SignalSpec],
     watch = col.watch  # filled in place as channels appear
     n_msgs, t_min, t_max = 0, _NO_TIME, -1
     rec = Recovery() if options.recover else None
+    bulk = _BULK_READ
     with paused_gc():
-        for ev in iter_mcap(path, source=src, recover=rec):
-            if ev[0] == MSG:
+        for ev in iter_mcap(path, source=src, recover=rec, bulk=bulk):
+            if ev[0] == MSGS:
+                lts = ev[3]
+                first = n_msgs
+                n_msgs += lts.shape[0]
+                lo, hi = int(lts.min()), int(lts.max())
+                if lo < t_min:
+                    t_min = lo
+                if hi > t_max:
+                    if hi > _INT64_MAX:  # the first such message, as the loop below finds it
+                        k = int(np.argmax(lts > _INT64_MAX))
+                        col.batch(ev[1], ev[2][:k], lts[:k], ev[4][:k + 1])
+                        col.too_late(int(ev[2][k]), int(lts[k]), first + k)
+                    t_max = hi
+                if watch:
+                    col.batch(ev[1], ev[2], lts, ev[4])
+            elif ev[0] == MSG:
                 lt = ev[2]
                 n_msgs += 1
                 if lt < t_min:
@@ -367,6 +390,91 @@ class _Collector:
             if feed is not None:
                 feed.targets.append(cand)
 
+    def batch(self, buf: Any, chs: np.ndarray, lts: np.ndarray, offs: np.ndarray) -> None:
+        """Take a run of consecutive message records of ``buf`` (an ``MSGS`` event of ``iter_mcap``).
+
+        Each watched channel's messages go to :meth:`_feed_batch` together, unless the order
+        across channels matters (a topic on two channels): then one by one, in file order.
+        """
+        watch = self.watch
+        if not watch or chs.shape[0] == 0:
+            return
+        if self._interleaved():
+            idx = np.flatnonzero(np.isin(chs, np.fromiter(watch, dtype=np.int64)))
+            for k, c, lt in zip(idx.tolist(), chs[idx].tolist(), lts[idx].tolist(), strict=True):
+                feed = watch[c]
+                feed.handle(lt, buf, int(offs[k]), int(offs[k + 1]), feed)
+            return
+        for cid, feed in list(watch.items()):
+            sel = np.flatnonzero(chs == cid)
+            if sel.shape[0]:
+                self._feed_batch(feed, buf, lts[sel], offs[sel], offs[sel + 1])
+
+    def _interleaved(self) -> bool:
+        """Whether a selected topic is on more than one watched channel (their messages' order counts)."""
+        topics = [f.topic for f in self.watch.values()]
+        if len(set(topics)) != len(topics):
+            return True
+        return any(len(c.channels) > 1 for f in self.watch.values() for c in f.targets)
+
+    def _feed_batch(self, feed: _Feed, buf: Any, lts: np.ndarray, starts: np.ndarray, ends: np.ndarray) -> None:
+        """The messages of one channel in a batch (record ``buf[starts[i]:ends[i]]``, log time ``lts[i]``)."""
+        if feed.handle == self._first_message:
+            feed.handle(int(lts[0]), buf, int(starts[0]), int(ends[0]), feed)
+            if lts.shape[0] == 1:
+                return
+            lts, starts, ends = lts[1:], starts[1:], ends[1:]
+        if feed.mode == "json":
+            self._json_batch(feed, buf, lts, starts, ends)
+        elif feed.mode == "cdr":
+            if feed.pending:
+                self._flush_feed(feed)
+            self._cdr_arrays(feed, buf, lts, starts, ends)
+        else:
+            handle = feed.handle
+            for lt, a, b in zip(lts.tolist(), starts.tolist(), ends.tolist(), strict=True):
+                handle(lt, buf, a, b, feed)
+
+    def _json_batch(self, feed: _Feed, buf: Any, lts: np.ndarray, starts: np.ndarray, ends: np.ndarray) -> None:
+        """JSON messages read in bulk: those that fit a template (:func:`~.decode.json_template`) of the
+        channel's messages together, the others one by one through :meth:`_json_message` (in order)."""
+        from .decode import json_template
+
+        m = lts.shape[0]
+        data_starts = starts + MESSAGE_DATA_OFFSET
+        ok = np.zeros(m, dtype=bool)
+        vals = np.zeros((m, len(feed.targets)), dtype=np.float64)
+        left = np.arange(m)
+        paths = [c.accessors for c in feed.targets]
+        k = 0
+        while left.shape[0] and len(buf) < (1 << 31):
+            if k == len(feed.templates):
+                if len(feed.templates) >= _TEMPLATES or feed.template_misses >= _TEMPLATE_TRIES:
+                    break
+                r = int(left[0])
+                tpl = json_template(bytes(buf[int(data_starts[r]):int(ends[r])]), paths)  # type: ignore[arg-type]
+                if tpl is None:
+                    feed.template_misses += 1
+                    break
+                feed.templates.append(tpl)
+            good, v = feed.templates[k].values(buf, data_starts[left], ends[left])
+            hit = left[good]
+            ok[hit] = True
+            vals[hit] = v[good]
+            left = left[~good]
+            k += 1
+            if k == len(feed.templates) and left.shape[0] * 4 < m:  # few misses: not worth another template
+                break
+        bad = [*np.flatnonzero(~ok).tolist(), m]
+        i = 0
+        layout = [(c, j, False) for j, c in enumerate(feed.targets)]
+        for j in bad:  # runs read in bulk; each other message through the message by message path
+            if j > i:
+                self._add_run(feed, lts[i:j], vals[i:j], layout)
+            if j < m:
+                self._json_message(int(lts[j]), buf, int(starts[j]), int(ends[j]), feed)
+            i = j + 1
+
     def too_late(self, ch_id: int, lt: int, index: int) -> None:
         """Refuse a log time beyond int64 (Signal times are int64 ns)."""
         ch = self.channels.get(ch_id)
@@ -403,6 +511,8 @@ class _Collector:
         plain = (not feed.typed and not self.header_time and feed.decode is decode_json
                  and not any(c.quaternion for c in feed.targets))
         feed.handle = self._json_message if plain else self.message
+        if plain and _BULK_JSON:
+            feed.mode = "json"
         feed.handle(lt, buf, a, b, feed)
         if feed.typed and feed.decoder.field_reader is not None and _FAST_CDR:
             self._compile_fields(feed)
@@ -440,6 +550,7 @@ class _Collector:
         feed.handle = self._cdr_message
         if self.bulk and not self.header_time and all(len(c.channels) == 1 for c, _k, _q in layout):
             feed.handle = self._cdr_gather
+            feed.mode = "cdr"
             self.bulk_feeds.append(feed)
 
     def _cdr_gather(self, lt: int, buf: bytes, a: int, b: int, feed: _Feed) -> None:
@@ -457,13 +568,18 @@ class _Collector:
                 self._flush_feed(feed)
 
     def _flush_feed(self, feed: _Feed) -> None:
-        from .decode import cdr_bulk_values
-
         pend = np.array(feed.pending, dtype=np.int64).reshape(-1, 3)
         buf = feed.pending_buf
         feed.pending = []
         feed.pending_buf = None
-        lts, starts, ends = pend[:, 0], pend[:, 1] + MESSAGE_DATA_OFFSET, pend[:, 2]
+        self._cdr_arrays(feed, buf, pend[:, 0], pend[:, 1], pend[:, 2])
+
+    def _cdr_arrays(self, feed: _Feed, buf: Any, lts: np.ndarray, rec_starts: np.ndarray,
+                    ends: np.ndarray) -> None:
+        """Bulk ROS 2: the messages (whole records ``buf[rec_starts[i]:ends[i]]``) of one buffer at once."""
+        from .decode import cdr_bulk_values
+
+        starts = rec_starts + MESSAGE_DATA_OFFSET
         ok, vals = cdr_bulk_values(feed.fast, buf, starts, ends)
         for k in feed.quaternions:  # a rotation, as _quaternion checks it (the same float64 operations)
             w, x, y, z = vals[:, k], vals[:, k + 1], vals[:, k + 2], vals[:, k + 3]
@@ -475,16 +591,17 @@ class _Collector:
         i = 0
         for j in bad:  # runs of messages read in bulk, each bad one through the message by message path
             if j > i:
-                self._add_run(feed, lts[i:j], vals[i:j])
+                self._add_run(feed, lts[i:j], vals[i:j], feed.layout)
             if j < m:
-                self._cdr_message(int(lts[j]), buf, int(pend[j, 1]), int(pend[j, 2]), feed)
+                self._cdr_message(int(lts[j]), buf, int(rec_starts[j]), int(ends[j]), feed)
             i = j + 1
 
-    def _add_run(self, feed: _Feed, t: np.ndarray, vals: np.ndarray) -> None:
+    def _add_run(self, feed: _Feed, t: np.ndarray, vals: np.ndarray, layout: list) -> None:
+        """Keep a run of messages read in bulk: ``vals[:, k]`` (or ``k:k + 4``, a quaternion) per candidate."""
         topic = feed.topic
         self.topic_index[topic] = self.topic_index.get(topic, 0) + t.shape[0]
         back = int(np.count_nonzero(t[1:] < t[:-1]))
-        for cand, k, quaternion in feed.layout:
+        for cand, k, quaternion in layout:
             if cand.error is not None:
                 continue
             tv = cand.t

@@ -31,7 +31,7 @@ from typing import Any
 
 from ..exceptions import InputError, McsReplayError
 
-__all__ = ["MAGIC", "MESSAGE_DATA_OFFSET", "MESSAGE_HEAD", "MSG", "OP_CHANNEL", "OP_CHUNK", "OP_FOOTER",
+__all__ = ["MAGIC", "MESSAGE_DATA_OFFSET", "MESSAGE_HEAD", "MSG", "MSGS", "OP_CHANNEL", "OP_CHUNK", "OP_FOOTER",
            "OP_MESSAGE", "OP_MESSAGE_INDEX", "OP_SCHEMA", "RECORD", "Recovery", "iter_mcap", "paused_gc",
            "read_summary"]
 
@@ -39,6 +39,8 @@ MSG = 0
 """Event kind of :func:`iter_mcap`: a message."""
 RECORD = 1
 """Event kind of :func:`iter_mcap`: any other record."""
+MSGS = 2
+"""Event kind of :func:`iter_mcap` with ``bulk=True``: consecutive messages of a chunk, as arrays."""
 
 MAGIC = b"\x89MCAP0\r\n"
 """The eight bytes an MCAP file starts and ends with."""
@@ -91,6 +93,8 @@ _OP_NAMES = {0x01: "Header", 0x02: "Footer", 0x03: "Schema", 0x04: "Channel", 0x
              0x0F: "DataEnd"}
 _CHUNK_FIXED = struct.Struct("<QQQII")  # start, end, uncompressed size, CRC, compression length
 _PIECE = 1 << 20  # decompressed bytes per step: a chunk is never allocated at the size it claims
+_BULK_AFTER = 1 << 20  # bulk: chunks are framed by the compiled loop once this many chunk bytes were read
+_ONE_CALL = 64 << 20  # a chunk up to this size whose frame states the size it claims: one call, not pieces
 
 
 def _record_name(op: int) -> str:
@@ -184,7 +188,9 @@ def _decompress(chunk: Any, offset: int, source: str) -> bytes:
     The output grows a piece (1 MiB) at a time and decompression stops as soon
     as it exceeds the size the chunk claims, so a chunk that lies about its size
     (a decompression bomb, or a corrupt size field) costs at most its real size
-    plus a piece, never the claimed size.
+    plus a piece, never the claimed size. A chunk of at most 64 MiB whose zstd or
+    LZ4 frame states the size the chunk claims is decompressed in one call (the
+    same bytes; anything that call refuses goes through the pieces, which say why).
     """
     where = f"Chunk record at byte {offset}"
     comp = chunk.compression
@@ -198,6 +204,15 @@ def _decompress(chunk: Any, offset: int, source: str) -> bytes:
         elif comp == "zstd":
             import zstandard
 
+            data = None
+            if claim <= _ONE_CALL:  # the frame says the size the chunk says: decompressed in one call
+                try:
+                    if zstandard.get_frame_parameters(chunk.data).content_size == claim:
+                        data = zstandard.ZstdDecompressor().decompress(chunk.data, max_output_size=claim)
+                except Exception:  # the piecewise read below says what is wrong
+                    data = None
+            if data is not None:
+                return _checked(data, chunk, source, where)
             parts: list[bytes] = []
             got = 0
             for piece in zstandard.ZstdDecompressor().read_to_iter(chunk.data, read_size=_PIECE,
@@ -211,6 +226,15 @@ def _decompress(chunk: Any, offset: int, source: str) -> bytes:
         elif comp == "lz4":
             import lz4.frame
 
+            data = None
+            if claim <= _ONE_CALL:
+                try:
+                    if lz4.frame.get_frame_info(chunk.data).get("content_size") == claim:
+                        data = lz4.frame.decompress(chunk.data)
+                except Exception:  # the piecewise read below says what is wrong
+                    data = None
+            if data is not None and len(data) == claim:
+                return _checked(data, chunk, source, where)
             d = lz4.frame.LZ4FrameDecompressor()
             parts = [d.decompress(chunk.data, max_length=_PIECE)]
             got = len(parts[0])
@@ -227,6 +251,12 @@ def _decompress(chunk: Any, offset: int, source: str) -> bytes:
         raise
     except Exception as e:  # decompressors raise their own types (ZstdError, RuntimeError, ...)
         raise InputError(f"cannot decompress the {comp} chunk: {e}", source=source, where=where) from None
+    return _checked(data, chunk, source, where)
+
+
+def _checked(data: bytes, chunk: Any, source: str, where: str) -> bytes:
+    """A chunk's decompressed data, checked against the size and CRC its header states."""
+    claim = chunk.uncompressed_size
     if len(data) != claim:
         got = f"more than {claim}" if len(data) > claim else str(len(data))
         raise InputError(f"the chunk decompresses to {got} bytes, its header says {claim} (corrupt)",
@@ -361,7 +391,8 @@ def _ends_with_magic(f: Any, size: int) -> bool:
         return False
 
 
-def iter_mcap(path: Path, *, source: str | None = None, recover: Recovery | None = None) -> Iterator[tuple]:
+def iter_mcap(path: Path, *, source: str | None = None, recover: Recovery | None = None,
+              bulk: bool = False) -> Iterator[tuple]:
     """Stream every record of an MCAP file, chunks opened, in file order.
 
     Every record is framed against the file's size before it is read (a length
@@ -384,6 +415,11 @@ def iter_mcap(path: Path, *, source: str | None = None, recover: Recovery | None
         before the first message, or a data-section CRC mismatch that cannot be
         pinned on one record (the file has records outside chunks that no CRC of
         their own protects), is raised all the same.
+    bulk : bool
+        Hand over the messages of a chunk as arrays (``MSGS`` events, framed by a
+        compiled loop, :func:`~mcs_replay.io.mcap_scan.frame_records`) rather than one
+        event each; the same messages, records, checks and errors. Only once the file
+        has shown 1 MiB of chunk data: a small file is read without compiling anything.
 
     Yields
     ------
@@ -396,7 +432,12 @@ def iter_mcap(path: Path, *, source: str | None = None, recover: Recovery | None
         yielded first, then its contents (messages, schemas, channels). ``offset`` is the byte
         offset of the record (of its chunk, for records inside a chunk);
         ``in_summary`` is True after the DataEnd record. Top-level MessageIndex
-        records are skipped (not parsed, not yielded).
+        records are skipped (not parsed, not yielded). With ``bulk``, a run of
+        consecutive message records of a chunk is one ``(MSGS, buf, channel_ids,
+        log_times, offsets)``: arrays of shape (n,) int64 and uint64, and (n + 1,)
+        int64, message ``k``'s whole record being ``buf[offsets[k]:offsets[k + 1]]``
+        (top-level messages, and the messages of a chunk the compiled loop cannot
+        frame, still come as ``MSG`` events).
 
     Raises
     ------
@@ -417,7 +458,7 @@ def iter_mcap(path: Path, *, source: str | None = None, recover: Recovery | None
         if rec is not None:
             rec.size = size
         try:
-            yield from _records(f, size, src, rec)
+            yield from _records(f, size, src, rec, bulk)
         except _Damage as d:
             err = InputError(d.message, source=src, where=d.where)
             if (rec is not None and rec.unchecked and not rec.data_intact and not d.fatal
@@ -432,7 +473,7 @@ def iter_mcap(path: Path, *, source: str | None = None, recover: Recovery | None
                 rec.summary_messages = _summary_message_count(f, size, d.offset)
 
 
-def _records(f: Any, size: int, src: str, rec: Recovery | None) -> Iterator[tuple]:
+def _records(f: Any, size: int, src: str, rec: Recovery | None, bulk: bool = False) -> Iterator[tuple]:
     """The loop of :func:`iter_mcap`; damage is raised as :class:`_Damage`."""
     from mcap.records import DataEnd
 
@@ -457,6 +498,7 @@ def _records(f: Any, size: int, src: str, rec: Recovery | None) -> Iterator[tupl
     n_messages = n_chunks = 0  # of the data section, checked against the summary's Statistics
     unprotected: set[str] = set()  # records of the data section that no CRC of their own covers
     padded: list[int] = []  # data-section records longer than their fields (padding could hide records)
+    seen = 0  # decompressed chunk bytes so far (bulk: small files are not worth compiling for)
     while True:
         head = read(9)
         if len(head) < 9:
@@ -549,7 +591,9 @@ def _records(f: Any, size: int, src: str, rec: Recovery | None) -> Iterator[tupl
                 data = _decompress(chunk, offset, src)
             except InputError as e:
                 raise _Damage(e.message, offset, where=e.where) from None
-            contents = _chunk_contents(data, offset, in_summary, where)
+            batched = bulk and seen >= _BULK_AFTER
+            seen += len(data)
+            contents = (_chunk_batches if batched else _chunk_contents)(data, offset, in_summary, where)
             if rec is None:
                 yield (RECORD, chunk, offset, in_summary)
                 n_messages += yield from contents
@@ -557,13 +601,16 @@ def _records(f: Any, size: int, src: str, rec: Recovery | None) -> Iterator[tupl
             # --recover: a chunk's messages are handed over only once the whole chunk is sound
             events = list(contents)
             times = [ev[2] for ev in events if ev[0] == MSG]
-            n_messages += len(times)
-            rec.messages += len(times)
+            batches = [ev[3] for ev in events if ev[0] == MSGS]
+            count = len(times) + sum(b.shape[0] for b in batches)
+            n_messages += count
+            rec.messages += count
             if chunk.uncompressed_crc == 0:
                 unprotected.add("a chunk without CRC")
-                rec.unchecked += len(times)
-            if times:
-                lo, hi = min(times), max(times)
+                rec.unchecked += count
+            if count:
+                lo = min([*times, *(int(b.min()) for b in batches)])
+                hi = max([*times, *(int(b.max()) for b in batches)])
                 if rec.last_log_time is None or hi > rec.last_log_time:
                     rec.last_log_time = hi
                 if rec.first_log_time is None or lo < rec.first_log_time:
@@ -647,4 +694,43 @@ def _chunk_contents(data: bytes, offset: int, in_summary: bool, where: str) -> I
     except _corrupt_errors() as e:
         raise _Damage(f"corrupt record at byte {pos} of the chunk's uncompressed data: "
                       f"{type(e).__name__}: {e}", offset, where=where) from None
+    return count
+
+
+def _chunk_batches(data: bytes, offset: int, in_summary: bool, where: str) -> Iterator[tuple]:
+    """:func:`_chunk_contents` with the messages as ``MSGS`` arrays: the records framed by a compiled loop.
+
+    A chunk the loop cannot frame (a record past the chunk's end, a short message)
+    goes through :func:`_chunk_contents`, which says where and how.
+    """
+    import numpy as np
+    from mcap.records import Channel, Schema
+
+    from .mcap_scan import frame_records
+
+    bad, ops, starts, ch, lt = frame_records(data)
+    if bad >= 0:
+        return (yield from _chunk_contents(data, offset, in_summary, where))
+    is_msg = ops == OP_MESSAGE
+    count = int(np.count_nonzero(is_msg))
+    if count == ops.shape[0]:  # only messages: one batch
+        if count:
+            yield (MSGS, data, ch, lt, starts)
+        return count
+    others = np.flatnonzero(~is_msg).tolist()
+    lo = 0
+    for k in [*others, ops.shape[0]]:
+        if k > lo:
+            yield (MSGS, data, ch[lo:k], lt[lo:k], starts[lo:k + 1])
+        if k == ops.shape[0]:
+            break
+        op, pos, end = int(ops[k]), int(starts[k]), int(starts[k + 1])
+        if op in (OP_SCHEMA, OP_CHANNEL):
+            try:
+                record = _read_inner(Schema if op == OP_SCHEMA else Channel, data, pos, end)
+            except _corrupt_errors() as e:
+                raise _Damage(f"corrupt record at byte {pos} of the chunk's uncompressed data: "
+                              f"{type(e).__name__}: {e}", offset, where=where) from None
+            yield (RECORD, record, offset, in_summary)
+        lo = k + 1
     return count

@@ -65,6 +65,7 @@ from .mcap_records import (
     MAGIC,
     MESSAGE_HEAD,
     MSG,
+    MSGS,
     OP_CHUNK,
     OP_FOOTER,
     OP_MESSAGE,
@@ -969,6 +970,18 @@ class _BulkMerge:
         if len(self.recs) >= _BULK_INPUT or self.size >= _BULK_INPUT_BYTES:
             self.flush()
 
+    def add_batch(self, ch: np.ndarray, lt: np.ndarray, data: Any, offs: np.ndarray) -> None:
+        """Add consecutive whole records ``data[offs[k]:offs[k + 1]]`` (an ``MSGS`` event of ``iter_mcap``)
+        after the messages gathered; the same as :meth:`add` of each, in order."""
+        self.flush()
+        n = ch.shape[0]
+        lo = 0
+        while lo < n:  # pieces of at most _BULK_INPUT_BYTES (Arrow's 32-bit offsets), at least one record
+            hi = int(np.searchsorted(offs, offs[lo] + _BULK_INPUT_BYTES, side="right")) - 1
+            hi = min(n, max(hi, lo + 1))
+            self._merge(_Records(ch[lo:hi], lt[lo:hi], data, offs[lo:hi + 1]))
+            lo = hi
+
     def flush(self) -> None:
         """Write the gathered messages and every tick before them."""
         if not self.recs:
@@ -979,6 +992,11 @@ class _BulkMerge:
         inputs = _Records(np.array(self.ch, dtype=np.int64), np.array(self.lt, dtype=np.uint64),
                           b"".join(self.recs), offs)
         self.ch, self.lt, self.recs, self.size = [], [], [], 0
+        self._merge(inputs)
+
+    def _merge(self, inputs: _Records) -> None:
+        """Write input records and every tick before them, merged."""
+        n = len(inputs)
         running = np.maximum.accumulate(inputs.lt)
         limit = int(running[-1])
         done = 0  # inputs written so far
@@ -1248,7 +1266,13 @@ def _write(ids: _InputIds | None, out_path: Path, channels: Sequence[AddedChanne
                     first_id = {Schema: schema_id, Channel: first_channel}
                     copy = {Schema: out.add_schema, Channel: out.add_channel}
                     recovery = Recovery() if recover else None
-                    for ev in iter_mcap(Path(input_path), source=src, recover=recovery):
+                    for ev in iter_mcap(Path(input_path), source=src, recover=recovery, bulk=merge is not None):
+                        if ev[0] == MSGS:
+                            chs = ev[2]
+                            if int(chs.max()) >= first_channel:
+                                _collision(ids, "channel", int(chs[int(np.argmax(chs >= first_channel))]))
+                            merge.add_batch(chs, ev[3], ev[1], ev[4])  # type: ignore[union-attr]
+                            continue
                         if ev[0] == MSG:
                             _, ch, lt, buf, a, b = ev
                             if lt > ticks.next_t:  # ticks before this message go first
