@@ -813,8 +813,8 @@ class _Collector:
                 raise cls(f"{message} (signal {s.name}, selector {s.selector!r})", source=src,
                           where=f"message {idx} on {cand.topic} at log_time {lt} ns "
                                 f"(t = {(lt - self.t_min) / 1e9:.6g} s)")
-            t = np.frombuffer(cand.t, dtype=np.int64).copy()
-            v = np.frombuffer(cand.v, dtype=np.float64)
+            t = np.frombuffer(cand.t, dtype=np.int64)  # views of the arrays read (no copy: a long log's
+            v = np.frombuffer(cand.v, dtype=np.float64)  # samples are the reader's biggest memory)
             if cand.quaternion:
                 v = v.reshape(-1, 4)
             if cand.skipped:
@@ -834,7 +834,8 @@ class _Collector:
                              f"order in the file; sorted by {key} (stable)")
             if s.transform is not None:
                 v = apply_transform(s.transform, v)
-            signals.append(Signal(name=s.name, t_ns=t, values=v * float(s.scale),
+            scale = float(s.scale)
+            signals.append(Signal(name=s.name, t_ns=t, values=v if scale == 1.0 else v * scale,
                                   source=f"{path}:{s.selector}"))
         start, end = int(self.t_min), int(self.t_max)
         if self.header_time and signals:

@@ -93,7 +93,7 @@ _OP_NAMES = {0x01: "Header", 0x02: "Footer", 0x03: "Schema", 0x04: "Channel", 0x
              0x0F: "DataEnd"}
 _CHUNK_FIXED = struct.Struct("<QQQII")  # start, end, uncompressed size, CRC, compression length
 _PIECE = 1 << 20  # decompressed bytes per step: a chunk is never allocated at the size it claims
-_BULK_AFTER = 1 << 20  # bulk: chunks are framed by the compiled loop once this many chunk bytes were read
+_BULK_AFTER = 1 << 18  # bulk: chunks are framed by the compiled loop once the file has shown this many chunk bytes
 _ONE_CALL = 64 << 20  # a chunk up to this size whose frame states the size it claims: one call, not pieces
 
 
@@ -419,7 +419,7 @@ def iter_mcap(path: Path, *, source: str | None = None, recover: Recovery | None
         Hand over the messages of a chunk as arrays (``MSGS`` events, framed by a
         compiled loop, :func:`~mcs_replay.io.mcap_scan.frame_records`) rather than one
         event each; the same messages, records, checks and errors. Only once the file
-        has shown 1 MiB of chunk data: a small file is read without compiling anything.
+        has shown 256 KiB of chunk data: a small file is read without compiling anything.
 
     Yields
     ------
@@ -591,7 +591,7 @@ def _records(f: Any, size: int, src: str, rec: Recovery | None, bulk: bool = Fal
                 data = _decompress(chunk, offset, src)
             except InputError as e:
                 raise _Damage(e.message, offset, where=e.where) from None
-            batched = bulk and seen >= _BULK_AFTER
+            batched = bulk and seen + len(data) >= _BULK_AFTER
             seen += len(data)
             contents = (_chunk_batches if batched else _chunk_contents)(data, offset, in_summary, where)
             if rec is None:
