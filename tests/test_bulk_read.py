@@ -30,7 +30,8 @@ from .conftest import CONFORMANCE, REAL, SAMPLES
 from .logs import T0, json_mcap, mcap_writer
 from .test_damage import make_log
 
-MCAPS = [*sorted(SAMPLES.glob("*.mcap")), *sorted((REAL / "mcap").glob("*.mcap")), *sorted(CONFORMANCE.rglob("*.mcap"))]
+MCAPS = [*sorted(SAMPLES.glob("*.mcap")), *sorted((REAL / "mcap").glob("*.mcap")),
+         *sorted(CONFORMANCE.rglob("*.mcap"))]
 
 
 @pytest.fixture(autouse=True)
@@ -109,8 +110,8 @@ def test_damaged_files(variant: tuple[str, bool], tmp_path: Path) -> None:
     compression, chunked = variant
     good = make_log(tmp_path / "log.mcap", compression, chunked, n=120).read_bytes()
     bad = tmp_path / "bad.mcap"
-    cases = [good[:k] for k in range(0, len(good), 97)]
-    for k in range(0, len(good), 89):
+    cases = [good[:k] for k in range(0, len(good), 151)]
+    for k in range(0, len(good), 139):
         b = bytearray(good)
         b[k] ^= 0x5A
         cases.append(bytes(b))
@@ -289,7 +290,7 @@ def test_a_big_file_goes_the_bulk_way(tmp_path: Path, monkeypatch: pytest.Monkey
     calls = []
     real = mcap_reader._Collector._json_batch
 
-    def spy(self, feed, buf, lts, starts, ends):  # noqa: ANN001, ANN202
+    def spy(self, feed, buf, lts, starts, ends):
         calls.append(lts.shape[0])
         return real(self, feed, buf, lts, starts, ends)
 

@@ -58,7 +58,7 @@ _CDR_INTEGERS = frozenset({"byte", "char", "int8", "uint8", "int16", "uint16", "
                            "uint64"})
 _FAST_CDR = True  # ROS 2 selected fields by a compiled reader (False: every message decoded; for tests)
 _BULK_JSON = True  # JSON messages of a chunk matched to a template and read together (False: one by one)
-_BULK_READ = True  # a chunk's messages framed by a compiled loop and handed over as arrays (False: one by one)
+_BULK_READ = True  # a chunk's messages framed by a compiled loop, handed over as arrays (False: one by one)
 _TEMPLATES = 4  # templates tried per JSON channel (layouts of its messages: other strings, keys, ...)
 _TEMPLATE_TRIES = 16  # messages a JSON channel may fail to make a template from before it stops trying
 
@@ -187,7 +187,7 @@ class _Feed:
     quaternions: list[int] = field(default_factory=list)  # where the quaternions' w, x, y, z are
     pending_buf: Any = None  # bulk: the buffer of the messages gathered, and where they are in it
     pending: list[int] = field(default_factory=list)  # lt, start, end, lt, start, end, ...
-    mode: str = ""  # how a batch of its messages is read: "json" (templates), "cdr" (bulk fields), "" one by one
+    mode: str = ""  # how a batch of its messages is read: "json" (templates), "cdr" (bulk fields), "": singly
     templates: list[Any] = field(default_factory=list)  # JSON: decode.JsonTemplate of its messages' layouts
     template_misses: int = 0  # JSON: messages no template could be made from
 
@@ -417,7 +417,8 @@ class _Collector:
             return True
         return any(len(c.channels) > 1 for f in self.watch.values() for c in f.targets)
 
-    def _feed_batch(self, feed: _Feed, buf: Any, lts: np.ndarray, starts: np.ndarray, ends: np.ndarray) -> None:
+    def _feed_batch(self, feed: _Feed, buf: Any, lts: np.ndarray, starts: np.ndarray,
+                    ends: np.ndarray) -> None:
         """The messages of one channel in a batch (record ``buf[starts[i]:ends[i]]``, log time ``lts[i]``)."""
         if feed.handle == self._first_message:
             feed.handle(int(lts[0]), buf, int(starts[0]), int(ends[0]), feed)
@@ -435,7 +436,8 @@ class _Collector:
             for lt, a, b in zip(lts.tolist(), starts.tolist(), ends.tolist(), strict=True):
                 handle(lt, buf, a, b, feed)
 
-    def _json_batch(self, feed: _Feed, buf: Any, lts: np.ndarray, starts: np.ndarray, ends: np.ndarray) -> None:
+    def _json_batch(self, feed: _Feed, buf: Any, lts: np.ndarray, starts: np.ndarray,
+                    ends: np.ndarray) -> None:
         """JSON messages read in bulk: those that fit a template (:func:`~.decode.json_template`) of the
         channel's messages together, the others one by one through :meth:`_json_message` (in order)."""
         from .decode import json_template
@@ -597,7 +599,7 @@ class _Collector:
             i = j + 1
 
     def _add_run(self, feed: _Feed, t: np.ndarray, vals: np.ndarray, layout: list) -> None:
-        """Keep a run of messages read in bulk: ``vals[:, k]`` (or ``k:k + 4``, a quaternion) per candidate."""
+        """Keep a run of messages read in bulk: ``vals[:, k]`` (``k:k + 4``: a quaternion) per candidate."""
         topic = feed.topic
         self.topic_index[topic] = self.topic_index.get(topic, 0) + t.shape[0]
         back = int(np.count_nonzero(t[1:] < t[:-1]))

@@ -31,9 +31,9 @@ from typing import Any
 
 from ..exceptions import InputError, McsReplayError
 
-__all__ = ["MAGIC", "MESSAGE_DATA_OFFSET", "MESSAGE_HEAD", "MSG", "MSGS", "OP_CHANNEL", "OP_CHUNK", "OP_FOOTER",
-           "OP_MESSAGE", "OP_MESSAGE_INDEX", "OP_SCHEMA", "RECORD", "Recovery", "iter_mcap", "paused_gc",
-           "read_summary"]
+__all__ = ["MAGIC", "MESSAGE_DATA_OFFSET", "MESSAGE_HEAD", "MSG", "MSGS", "OP_CHANNEL", "OP_CHUNK",
+           "OP_FOOTER", "OP_MESSAGE", "OP_MESSAGE_INDEX", "OP_SCHEMA", "RECORD", "Recovery", "iter_mcap",
+           "paused_gc", "read_summary"]
 
 MSG = 0
 """Event kind of :func:`iter_mcap`: a message."""
@@ -93,7 +93,7 @@ _OP_NAMES = {0x01: "Header", 0x02: "Footer", 0x03: "Schema", 0x04: "Channel", 0x
              0x0F: "DataEnd"}
 _CHUNK_FIXED = struct.Struct("<QQQII")  # start, end, uncompressed size, CRC, compression length
 _PIECE = 1 << 20  # decompressed bytes per step: a chunk is never allocated at the size it claims
-_BULK_AFTER = 1 << 18  # bulk: chunks are framed by the compiled loop once the file has shown this many chunk bytes
+_BULK_AFTER = 1 << 18  # bulk: chunks are framed by the compiled loop once the file has shown this many bytes
 _ONE_CALL = 64 << 20  # a chunk up to this size whose frame states the size it claims: one call, not pieces
 
 

@@ -1266,7 +1266,8 @@ def _write(ids: _InputIds | None, out_path: Path, channels: Sequence[AddedChanne
                     first_id = {Schema: schema_id, Channel: first_channel}
                     copy = {Schema: out.add_schema, Channel: out.add_channel}
                     recovery = Recovery() if recover else None
-                    for ev in iter_mcap(Path(input_path), source=src, recover=recovery, bulk=merge is not None):
+                    batches = merge is not None
+                    for ev in iter_mcap(Path(input_path), source=src, recover=recovery, bulk=batches):
                         if ev[0] == MSGS:
                             chs = ev[2]
                             if int(chs.max()) >= first_channel:

@@ -1,7 +1,8 @@
 """Benchmark: ``filter`` on a 10^6-message MCAP against a plain read of all its messages with mcap.
 
-Run: ``python tests/bench/bench_mcap.py [N]`` (default N = 1,000,000 messages). Prints both times
-and their ratio, measured side by side in one run (target: filter at most 3x the plain read).
+Run: ``python tests/bench/bench_mcap.py [N]`` (default N = 1,000,000 messages). Prints the times
+and their ratios, measured side by side in one run (the StreamReader read and the filter interleaved,
+best of two each; target: the filter at most 0.3x mcap's StreamReader).
 The file has a 100 Hz JSON setpoint channel and a 100 Hz JSON state channel, zstd chunks.
 """
 
@@ -75,12 +76,14 @@ def main() -> None:
         t = time.perf_counter()
         count = plain_read()
         t_read = time.perf_counter() - t
-        t = time.perf_counter()
-        stream_read()
-        t_stream = time.perf_counter() - t
-        t = time.perf_counter()
-        report = run_filter_job(job)
-        t_filter = time.perf_counter() - t
+        t_stream = t_filter = float("inf")
+        for _ in range(2):  # interleaved, best of two each: the machines are shared and noisy
+            t = time.perf_counter()
+            stream_read()
+            t_stream = min(t_stream, time.perf_counter() - t)
+            t = time.perf_counter()
+            report = run_filter_job(job)
+            t_filter = min(t_filter, time.perf_counter() - t)
         out_size = (Path(d) / "out.mcap").stat().st_size
         print(f"{count:,} messages, {size / 1e6:.1f} MB in, {out_size / 1e6:.1f} MB out, "
               f"{len(report.result.grid):,} ticks x 2 filters added")
@@ -88,7 +91,7 @@ def main() -> None:
         print(f"  plain read (mcap StreamReader, every record, CRCs checked):  {t_stream:6.2f} s")
         print(f"  mcs-replay filter -o out.mcap (read, filter, copy every record, add channels): "
               f"{t_filter:6.2f} s   ratio {t_filter / t_read:.2f}x vs make_reader, "
-              f"{t_filter / t_stream:.2f}x vs StreamReader (target <= 3x)")
+              f"{t_filter / t_stream:.2f}x vs StreamReader (target <= 0.3x)")
 
 
 if __name__ == "__main__":
