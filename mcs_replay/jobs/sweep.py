@@ -1532,8 +1532,8 @@ def _say_kept(store: Any, folder: Any) -> None:
 _ID_COLUMNS = ("log", "setting", "filter", "axis")
 _WINDOW_COLUMNS = ("window_start_s", "window_end_s", "window_start_log_time_ns", "window_end_log_time_ns")
 _META_COLUMNS = (*_WINDOW_COLUMNS, "rate_hz", "h0_s", "selectors", "n_ticks", "n_logs", "n_quiet",
-                 "duration_s", "quiet", "mode", "setpoint_mode", "kinematics", "frame", "gains", "gains_given",
-                 "undefined", "not_applicable", "not_meaningful", "pareto")
+                 "duration_s", "quiet", "mode", "setpoint_mode", "kinematics", "frame", "gains",
+                 "gains_given", "undefined", "not_applicable", "not_meaningful", "pareto")
 
 
 def _write_table(path: Path, rows: Sequence[dict[str, Any]], metrics: Sequence[Metric]) -> None:
