@@ -63,7 +63,9 @@ def peak_rss(*args: str) -> int:
 @pytest.mark.skipif(sys.platform != "linux", reason="ru_maxrss units are Linux's")
 @pytest.mark.parametrize("compression", [CompressionType.ZSTD, CompressionType.NONE], ids=["zstd", "none"])
 def test_filter_memory_does_not_grow_with_unselected_channels(tmp_path: Path, compression) -> None:
-    small = write_log(tmp_path / "small.mcap", images=0, compression=compression)
+    # the baseline holds two images: past the size where the reader frames chunks with its compiled loop,
+    # so both runs pay numba's fixed cost (~115 MiB of LLVM) and the difference is what the images add
+    small = write_log(tmp_path / "small.mcap", images=2, compression=compression)
     big = write_log(tmp_path / "big.mcap", images=IMAGES, compression=compression)
     size = big.stat().st_size
     if compression is CompressionType.NONE:
@@ -74,7 +76,7 @@ def test_filter_memory_does_not_grow_with_unselected_channels(tmp_path: Path, co
     selected = SECONDS * 100 * 16  # the selected samples: an int64 time and a float64 value each
     bound = base + 8 * selected + ALLOWANCE
     assert peak <= bound, (f"peak RSS {peak / 2**20:.0f} MiB on a {size / 2**20:.0f} MiB file; "
-                           f"{base / 2**20:.0f} MiB without the images; bound {bound / 2**20:.0f} MiB")
+                           f"{base / 2**20:.0f} MiB with 2 images; bound {bound / 2**20:.0f} MiB")
     assert peak - base < size / 4
     # the copy streamed every record through: every image is in the output
     counts = message_counts(tmp_path / "big_out.mcap")

@@ -176,7 +176,7 @@ def test_sweep_plot_of_the_pareto_front(capsys, tmp_path, suffix, magic):
     assert data.startswith(magic)
     if suffix != ".png":
         text = data.decode()
-        assert "<svg" in text and "lag_s [s] (lower is better)" in text and "rms_d2q [" in text
+        assert "<svg" in text and "lag_qd_s [s] (lower is better)" in text and "noise_gain_qd [1/s]" in text
         assert "Pareto front" in text
 
 

@@ -27,7 +27,8 @@ pq = pytest.importorskip("pyarrow.parquet")
 ULOGS = [SAMPLES / "px4_quad_hops.ulg", SAMPLES / "px4_manual_flight.ulg", SAMPLES / "px4_takeoff_sitl.ulg"]
 GRID = ["-f", "mcs:ratio=0.01:0.5:8", "-f", "fd:tau=0.002|0.01"]
 N_SETTINGS = 10
-SWEEP = ["-s", "roll=vehicle_rates_setpoint.roll", "--end", "20", "-q"]
+SWEEP = ["-s", "roll=vehicle_rates_setpoint.roll", "--end", "20", "--baseline", "none", "-q"]
+"""``--baseline none``: the pieces counted are the grid's settings alone (a default baseline adds one)."""
 
 
 def _fleet(tmp_path: Path) -> list[str]:
@@ -133,7 +134,7 @@ def test_other_options_are_other_results(capsys, tmp_path, counted):
     code, _, err = cli(capsys, "sweep", *logs, *SWEEP, *GRID, "--jobs", "1", "--resume", str(folder))
     assert code == 0, err
     counted.clear()
-    code, _, err = cli(capsys, "sweep", *logs, "-s", "roll=vehicle_rates_setpoint.roll", "--end", "15", "-q",
+    code, _, err = cli(capsys, "sweep", *logs, "-s", "roll=vehicle_rates_setpoint.roll", "--end", "15", "--baseline", "none", "-q",
                        *GRID, "--jobs", "1", "--resume", str(folder))
     assert code == 0, err
     assert sum(counted) == N_SETTINGS  # another window: nothing of the first run is taken
