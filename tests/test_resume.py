@@ -134,7 +134,8 @@ def test_other_options_are_other_results(capsys, tmp_path, counted):
     code, _, err = cli(capsys, "sweep", *logs, *SWEEP, *GRID, "--jobs", "1", "--resume", str(folder))
     assert code == 0, err
     counted.clear()
-    code, _, err = cli(capsys, "sweep", *logs, "-s", "roll=vehicle_rates_setpoint.roll", "--end", "15", "--baseline", "none", "-q",
+    code, _, err = cli(capsys, "sweep", *logs, "-s", "roll=vehicle_rates_setpoint.roll", "--end", "15",
+                       "--baseline", "none", "-q",
                        *GRID, "--jobs", "1", "--resume", str(folder))
     assert code == 0, err
     assert sum(counted) == N_SETTINGS  # another window: nothing of the first run is taken
