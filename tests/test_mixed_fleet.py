@@ -108,7 +108,7 @@ def test_a_ulog_its_ulog2csv_folder_and_a_ros2_mcap_sweep_in_one_command(fleet, 
     summary = tmp_path / "s.csv"
     code, out, err = cli_in_process(capsys, "sweep", *map(str, fleet), "-s", ROLL_SP, "-m", ROLL_RATE,
                                     "-f", "mcs:h=0.1|0.3", "-f", "fd:tau=0.02", "--table", str(table),
-                                    "--summary", str(summary), "--jobs", "1")
+                                    "--summary", str(summary), "--jobs", "1", "--baseline", "none")
     assert code == 0, err
     rows = _rows(table)
     by_log: dict[str, dict[str, str]] = {}
@@ -144,6 +144,7 @@ def test_session_logs_give_each_format_its_own_selectors(fleet, capsys, tmp_path
 setpoint = ["roll=vehicle_rates_setpoint.roll"]
 measured = ["roll=vehicle_angular_velocity.xyz[0]"]
 filter = ["mcs:h=0.1|0.3"]
+baseline = "none"
 
 [[logs]]
 path = {json.dumps(str(ulg))}
@@ -203,7 +204,7 @@ def test_old_and_new_ulogs_read_the_body_rate_each_has(old_ulog, capsys, tmp_pat
                                     "-m", "roll=vehicle_angular_velocity.xyz[0]|vehicle_attitude.rollspeed",
                                     "-f", "mcs:ratio=0.1", "-f", "mcs:h=0.2", "-f", "sg:span=0.2",
                                     "-f", "sg:window=11", "--table", str(table), "--summary", str(summary),
-                                    "--rrd", str(tmp_path / "fleet.rrd"), "--jobs", "1")
+                                    "--rrd", str(tmp_path / "fleet.rrd"), "--jobs", "1", "--baseline", "none")
     assert code == 0, err
     rows = _rows(table)
     rates = {r["log"]: float(r["rate_hz"]) for r in rows}
