@@ -132,8 +132,15 @@ def run_replay_job(job: ReplayJob, *, command_line: Sequence[str] = (),
     from ..io.readers import read_signals
 
     _check_outputs(job)  # the preflight: every output path, then the job's size, before the log is read
-    if plant.px4_flight and (not job.setpoints or not job.measured):
-        job = _px4_streams(job, axes, progress)
+    streams = None  # a PX4 flight's streams, listed once for the stream names and the flight window
+    if plant.px4_flight and (not job.setpoints or not job.measured or
+                             (job.window.start_s is None and job.window.end_s is None)):
+        from ..io.readers import log_info, numeric_fields
+        from .flight import LogStreams
+
+        streams = LogStreams(job.log, job.read, numeric_fields(log_info(job.log, job.read)))
+    if streams is not None and (not job.setpoints or not job.measured):
+        job = _px4_streams(job, axes, streams, progress)
     if not job.setpoints:
         raise InputError(f"the {plant.name} needs setpoints: give -s AXIS=SELECTOR for its axes "
                          f"({', '.join(axes)})", source=str(job.log))
@@ -147,8 +154,8 @@ def run_replay_job(job: ReplayJob, *, command_line: Sequence[str] = (),
     with watch_reading() as watch:  # how far the reading is: the percent done and the time left on a terminal
         measured_stage(progress, f"reading {job.log}", watch.fraction)
         signals = read_signals(job.log, [*job.setpoints, *job.measured], job.read)
-    if plant.px4_flight and job.window.start_s is None and job.window.end_s is None:
-        job = _flight_window(job, signals, progress)
+    if streams is not None and job.window.start_s is None and job.window.end_s is None:
+        job = _flight_window(job, signals, streams, progress)
     if probe is None:  # ULog, bags, an MCAP without summary: estimated from what was read, before the work
         _check_size(job, probe_signals(signals, len(job.setpoints)), rate_hz, len(axes), len(runs))
     sampled = sample_log(job.log, job.setpoints, job.measured, read=job.read, window=job.window, plant=plant,
@@ -297,14 +304,12 @@ def _check_outputs(job: ReplayJob) -> None:
                    OutputPath(job.plot, "--plot", PLOT_SUFFIXES, "the plot")], [job.log])
 
 
-def _px4_streams(job: ReplayJob, axes: Sequence[str], progress: Progress) -> ReplayJob:
+def _px4_streams(job: ReplayJob, axes: Sequence[str], streams: Any, progress: Progress) -> ReplayJob:
     """The job with the rate loop's streams the user left out taken from their PX4 names
     (:data:`~.flight.DEFAULT_SOURCES`): every axis's setpoint when no ``-s`` is given, the measured rate of
     every setpoint axis when no ``-m`` is given."""
-    from ..io.readers import log_info, numeric_fields
-    from .flight import LogStreams, choose_source
+    from .flight import choose_source
 
-    streams = LogStreams(job.log, job.read, numeric_fields(log_info(job.log, job.read)))
     setpoints = list(job.setpoints)
     if not setpoints:
         for axis in axes:
@@ -324,13 +329,11 @@ def _px4_streams(job: ReplayJob, axes: Sequence[str], progress: Progress) -> Rep
     return replace(job, setpoints=setpoints, measured=measured)
 
 
-def _flight_window(job: ReplayJob, signals: Any, progress: Progress) -> ReplayJob:
+def _flight_window(job: ReplayJob, signals: Any, streams: Any, progress: Progress) -> ReplayJob:
     """The job with its window set to the flight (first take-off to last landing) when the log shows one;
     else the whole log, and a warning."""
-    from ..io.readers import log_info, numeric_fields
-    from .flight import LogStreams, flown_segments
+    from .flight import flown_segments
 
-    streams = LogStreams(job.log, job.read, numeric_fields(log_info(job.log, job.read)))
     try:
         segs, reason = flown_segments(streams, signals.start_ns, signals.end_ns)
     except InputError as e:
